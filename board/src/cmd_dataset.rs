@@ -1,0 +1,101 @@
+//! `bevloc dataset`: write training shards with a progress bar.
+
+use std::time::Instant;
+
+use anyhow::Context;
+use bevloc_sim::dataset::{DatasetError, DatasetOptions, InputFile, Progress, SimSource};
+use bevloc_sim::{WritePlan, write_dataset};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::cli::DatasetArgs;
+use crate::inputs::{BadInput, load_map, load_rig};
+
+/// An indicatif bar on stderr (drawn only when stderr is a terminal).
+struct Bar(ProgressBar);
+
+impl Progress for Bar {
+    fn begin(&self, total: u64) {
+        self.0.set_length(total);
+    }
+    fn skipped(&self, n: u64) {
+        self.0.inc(n);
+    }
+    fn sample_done(&self) {
+        self.0.inc(1);
+    }
+}
+
+/// Builds the sample source from the arguments and writes the dataset.
+pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
+    if args.count == 0 {
+        return Err(BadInput("--count must be at least 1".into()).into());
+    }
+    if args.shard_size == 0 {
+        return Err(BadInput("--shard-size must be at least 1".into()).into());
+    }
+    if let Some(threads) = args.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build_global()
+            .context("cannot start the worker threads")?;
+    }
+    let map = load_map(&args.map.map)?;
+    let (rig, rig_path) = load_rig(args.rig.rig.as_deref())?;
+    let map_file = InputFile::from_path(&map.name, &args.map.map)?;
+    let rig_file = InputFile::from_path(&rig.name, &rig_path)?;
+    let options = DatasetOptions {
+        seed: args.seed,
+        split: args.split,
+        perturbations: args.perturbations,
+        native: args.native,
+        ..DatasetOptions::default()
+    };
+    let source = match SimSource::new(&map, &rig, map_file, rig_file, options) {
+        Ok(s) => s,
+        // A rig the preprocessing does not fit, a split without lanes, a bad option: the
+        // inputs are at fault. Anything else (compiling the map) is not.
+        Err(
+            e @ (DatasetError::Preprocess { .. }
+            | DatasetError::Trajectory(_)
+            | DatasetError::BadOption { .. }),
+        ) => return Err(anyhow::Error::from(BadInput(e.to_string()))),
+        Err(e) => return Err(e).context("cannot set up the dataset"),
+    };
+    let plan = WritePlan {
+        count: args.count,
+        shard_size: args.shard_size,
+    };
+
+    let bar = ProgressBar::new(args.count).with_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {per_sec}, eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let start = Instant::now();
+    let report = write_dataset(&source, plan, &args.out, &Bar(bar.clone()))?;
+    bar.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64();
+    let rate = if report.written_samples > 0 {
+        report.written_samples as f64 / secs
+    } else {
+        0.0
+    };
+    let i = &report.index;
+    log::info!(
+        "{}: {} samples x K={} in {} shards ({} written, {} kept); made {} samples in {:.1} s \
+         ({:.2} samples/s)",
+        args.out.display(),
+        i.count,
+        i.meta.layout.perturbations,
+        i.shards.len(),
+        report.written_shards,
+        report.skipped_shards,
+        report.written_samples,
+        secs,
+        rate
+    );
+    eprintln!(
+        "longitudinal cue in range: {:.3} of {} (sample, perturbation) pairs",
+        i.cue_fraction, i.pairs
+    );
+    Ok(())
+}

@@ -1,0 +1,30 @@
+//! The synthetic multi-camera world of bevloc.
+//!
+//! [`scene`] turns an HD map into what is physically on the ground and around it; [`look`]
+//! draws the seeded randomisation of one sample (light, wear, occluders, jitter); [`render`]
+//! ray-casts each camera's pixels into the scene. [`trajectory`] samples vehicle poses along
+//! lanelets with the training perturbation, and [`dataset`] writes model-ready shards.
+
+// Rendering: scene -> look -> render.
+pub mod look;
+pub mod render;
+pub mod scene;
+
+// Datasets: trajectory -> dataset.
+pub mod dataset;
+pub mod trajectory;
+
+// Re-exports of the rendering side:
+pub use look::{Look, MAX_JITTER_ROTATION_RAD, MAX_JITTER_TRANSLATION_M, REFERENCE_FOCAL_PX};
+pub use render::{CameraImage, MAX_SUPERSAMPLE, RenderError, RenderOptions, Renderer};
+pub use scene::{GroundClass, PixelClass, Scene, SceneStats};
+
+// Re-exports of the dataset side:
+pub use dataset::{
+    DatasetError, DatasetIndex, DatasetMeta, DatasetOptions, InputFile, SampleSource, SimSource,
+    WritePlan, write_dataset,
+};
+pub use trajectory::{
+    Perturbation, PerturbedPose, RouteSpec, SamplePose, Split, TrajectoryConfig, TrajectoryError,
+    TrajectorySampler,
+};
