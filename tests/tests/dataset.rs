@@ -158,9 +158,14 @@ fn python_with_deps() -> Option<&'static str> {
 
 #[test]
 fn check_shard_py_accepts_a_written_dataset_and_rejects_a_tampered_index() {
+    // CI installs numpy and safetensors, so there a missing Python is a failure, not a skip.
     let Some(python) = python_with_deps() else {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must provide python3 with numpy and safetensors (model/requirements-ci.txt)"
+        );
         eprintln!(
-            "skipped: python3 with numpy and safetensors not found (pip install -r model/requirements-ci.txt)"
+            "not run here: python3 with numpy and safetensors not found (pip install -r model/requirements-ci.txt)"
         );
         return;
     };

@@ -42,7 +42,10 @@ impl ElementClass {
 
     /// True for the classes that fix the position along the road on their own.
     pub fn is_longitudinal_cue(self) -> bool {
-        matches!(self, ElementClass::StopLine | ElementClass::Crossing | ElementClass::Pole)
+        matches!(
+            self,
+            ElementClass::StopLine | ElementClass::Crossing | ElementClass::Pole
+        )
     }
 }
 

@@ -12,6 +12,9 @@
 //! area-resized to the model's resolution has the same noise and blur statistics as a direct
 //! model-resolution render.
 
+// `!(x > 0.0)` is deliberate throughout: it rejects NaN, which `x <= 0.0` would let through.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 use bevloc_calib::Rig;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -56,7 +59,7 @@ pub struct Look {
     pub dropped_paint_share: f32,
     /// Share of 10 m ground cells holding a soft shadow blob (trees, buildings out of view).
     pub shadow_blob_share: f32,
-    /// Darkening at the core of a shadow (0: none, 1: black).
+    /// Share of the direct sunlight a shadow's core blocks (0: none, 1: ambient light only).
     pub shadow_strength: f32,
     /// Other vehicles placed on road lanelets near the ego vehicle.
     pub vehicles: u32,
@@ -112,13 +115,29 @@ impl Look {
         let asphalt_grey = rng.random_range(0.25..0.45);
         let texture_contrast = rng.random_range(0.04..0.14);
         let paint_brightness = rng.random_range(0.7..0.95);
-        let paint_wear = if chance(0.5, &mut rng) { rng.random_range(0.05..0.4) } else { 0.0 };
-        let dropped_paint_share = if chance(0.3, &mut rng) { rng.random_range(0.03..0.15) } else { 0.0 };
-        let shadow_blob_share = if chance(0.6, &mut rng) { rng.random_range(0.1..0.6) } else { 0.0 };
-        let shadow_strength = rng.random_range(0.25..0.6);
+        let paint_wear = if chance(0.5, &mut rng) {
+            rng.random_range(0.05..0.4)
+        } else {
+            0.0
+        };
+        let dropped_paint_share = if chance(0.3, &mut rng) {
+            rng.random_range(0.03..0.15)
+        } else {
+            0.0
+        };
+        let shadow_blob_share = if chance(0.6, &mut rng) {
+            rng.random_range(0.1..0.6)
+        } else {
+            0.0
+        };
+        let shadow_strength = rng.random_range(0.5..0.9);
         let vehicles = rng.random_range(0..=6);
         let sensor_noise_sigma = rng.random_range(0.5..4.0);
-        let blur_sigma_px = if chance(0.3, &mut rng) { rng.random_range(0.3..0.9) } else { 0.0 };
+        let blur_sigma_px = if chance(0.3, &mut rng) {
+            rng.random_range(0.3..0.9)
+        } else {
+            0.0
+        };
         let fog_distance_m = rng.random_range(250.0..900.0);
         Look {
             seed,
@@ -151,10 +170,17 @@ impl Look {
     pub fn jitter_rig(&self, rig: &Rig) -> Rig {
         let mut out = rig.clone();
         for (i, cam) in out.cameras.iter_mut().enumerate() {
-            let mut rng = ChaCha8Rng::seed_from_u64(hash64(self.seed ^ 0x0717_7E55) ^ hash64(i as u64));
+            let mut rng =
+                ChaCha8Rng::seed_from_u64(hash64(self.seed ^ 0x0717_7E55) ^ hash64(i as u64));
             let r = self.jitter_rotation_rad.abs() as f64;
             let t = self.jitter_translation_m.abs() as f64;
-            let mut draw = |m: f64| if m > 0.0 { rng.random_range(-m..=m) } else { 0.0 };
+            let mut draw = |m: f64| {
+                if m > 0.0 {
+                    rng.random_range(-m..=m)
+                } else {
+                    0.0
+                }
+            };
             let rot = Vector3::new(draw(r), draw(r), draw(r));
             let shift = Vector3::new(draw(t), draw(t), draw(t));
             let v = cam.vehicle_from_camera;
@@ -185,8 +211,16 @@ impl Look {
 /// 6500 K light is near neutral.
 fn kelvin_to_rgb(k: f32) -> [f32; 3] {
     let t = (k.clamp(1500.0, 15000.0)) / 100.0;
-    let r = if t <= 66.0 { 255.0 } else { 329.7 * (t - 60.0).powf(-0.1332) };
-    let g = if t <= 66.0 { 99.47 * t.ln() - 161.12 } else { 288.12 * (t - 60.0).powf(-0.0755) };
+    let r = if t <= 66.0 {
+        255.0
+    } else {
+        329.7 * (t - 60.0).powf(-0.1332)
+    };
+    let g = if t <= 66.0 {
+        99.47 * t.ln() - 161.12
+    } else {
+        288.12 * (t - 60.0).powf(-0.0755)
+    };
     let b = if t >= 66.0 {
         255.0
     } else if t <= 19.0 {
@@ -196,7 +230,11 @@ fn kelvin_to_rgb(k: f32) -> [f32; 3] {
     };
     let g = g.clamp(1.0, 255.0);
     let reference = [255.0f32, 254.0, 250.0]; // the fit's value at 6500 K
-    [(r.clamp(0.0, 255.0) / g) * (reference[1] / reference[0]), 1.0, (b.clamp(0.0, 255.0) / g) * (reference[1] / reference[2])]
+    [
+        (r.clamp(0.0, 255.0) / g) * (reference[1] / reference[0]),
+        1.0,
+        (b.clamp(0.0, 255.0) / g) * (reference[1] / reference[2]),
+    ]
 }
 
 #[cfg(test)]
@@ -209,11 +247,19 @@ mod tests {
             name: name.into(),
             width: 16,
             height: 9,
-            intrinsics: Intrinsics { fx: 10.0, fy: 10.0, cx: 8.0, cy: 4.5 },
+            intrinsics: Intrinsics {
+                fx: 10.0,
+                fy: 10.0,
+                cx: 8.0,
+                cy: 4.5,
+            },
             distortion: Default::default(),
             vehicle_from_camera: Isometry3::translation(1.0, 0.0, 1.5),
         };
-        Rig { name: "r".into(), cameras: vec![cam("A"), cam("B")] }
+        Rig {
+            name: "r".into(),
+            cameras: vec![cam("A"), cam("B")],
+        }
     }
 
     #[test]
@@ -235,10 +281,14 @@ mod tests {
             let d = a.vehicle_from_camera.inverse() * b.vehicle_from_camera;
             assert!(d.rotation.angle() as f32 <= MAX_JITTER_ROTATION_RAD * 3f32.sqrt() + 1e-6);
             assert!(d.rotation.angle() > 0.0);
-            let dt = b.vehicle_from_camera.translation.vector - a.vehicle_from_camera.translation.vector;
+            let dt =
+                b.vehicle_from_camera.translation.vector - a.vehicle_from_camera.translation.vector;
             assert!(dt.amax() <= MAX_JITTER_TRANSLATION_M as f64 + 1e-12 && dt.amax() > 0.0);
         }
-        assert_ne!(j.cameras[0].vehicle_from_camera, j.cameras[1].vehicle_from_camera);
+        assert_ne!(
+            j.cameras[0].vehicle_from_camera,
+            j.cameras[1].vehicle_from_camera
+        );
         assert_eq!(Look::plain().jitter_rig(&base), base);
     }
 
@@ -254,7 +304,10 @@ mod tests {
     #[test]
     fn colour_temperature_warms_and_cools() {
         let neutral = kelvin_to_rgb(6500.0);
-        assert!((neutral[0] - 1.0).abs() < 0.03 && (neutral[2] - 1.0).abs() < 0.03, "{neutral:?}");
+        assert!(
+            (neutral[0] - 1.0).abs() < 0.03 && (neutral[2] - 1.0).abs() < 0.03,
+            "{neutral:?}"
+        );
         let warm = kelvin_to_rgb(4000.0);
         let cold = kelvin_to_rgb(9000.0);
         assert!(warm[0] > warm[2] && cold[2] > cold[0]);

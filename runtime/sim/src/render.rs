@@ -16,6 +16,9 @@
 //! Images depend only on the scene, camera, pose, look and camera index: the same inputs give
 //! the same bytes on any thread count.
 
+// `!(x > 0.0)` is deliberate throughout: it rejects NaN, which `x <= 0.0` would let through.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 mod post;
 mod rays;
 mod shade;
@@ -61,16 +64,32 @@ impl Default for RenderOptions {
 /// What went wrong with a render request.
 #[derive(Debug, thiserror::Error)]
 pub enum RenderError {
-    #[error("camera {camera}: {buffer} buffer holds {got} bytes, {expected} needed for {width}x{height}")]
-    BufferSize { camera: String, buffer: &'static str, expected: usize, got: usize, width: u32, height: u32 },
+    #[error(
+        "camera {camera}: {buffer} buffer holds {got} bytes, {expected} needed for {width}x{height}"
+    )]
+    BufferSize {
+        camera: String,
+        buffer: &'static str,
+        expected: usize,
+        got: usize,
+        width: u32,
+        height: u32,
+    },
     #[error("camera {camera}: {reason}")]
-    BadCamera { camera: String, reason: &'static str },
+    BadCamera {
+        camera: String,
+        reason: &'static str,
+    },
     #[error("pose {x}, {y}, yaw {yaw_rad}: not finite")]
     BadPose { x: f64, y: f64, yaw_rad: f64 },
     #[error("supersample {0}: must be 1..={MAX_SUPERSAMPLE}")]
     BadSupersample(u32),
     #[error("rig {rig}: {cameras} cameras but {outputs} output images")]
-    OutputCount { rig: String, cameras: usize, outputs: usize },
+    OutputCount {
+        rig: String,
+        cameras: usize,
+        outputs: usize,
+    },
     #[error("{path}: {message}")]
     Png { path: PathBuf, message: String },
 }
@@ -92,7 +111,13 @@ impl CameraImage {
     /// A zeroed image sized for `camera`.
     pub fn for_camera(camera: &Camera, with_class: bool) -> CameraImage {
         let n = camera.width as usize * camera.height as usize;
-        CameraImage { name: camera.name.clone(), width: camera.width, height: camera.height, rgb8: vec![0; n * 3], class: with_class.then(|| vec![0; n]) }
+        CameraImage {
+            name: camera.name.clone(),
+            width: camera.width,
+            height: camera.height,
+            rgb8: vec![0; n * 3],
+            class: with_class.then(|| vec![0; n]),
+        }
     }
 
     /// The class of pixel `(x, y)`, if the image has classes and the pixel exists.
@@ -100,14 +125,21 @@ impl CameraImage {
         if x >= self.width || y >= self.height {
             return None;
         }
-        let c = self.class.as_ref()?.get(y as usize * self.width as usize + x as usize)?;
+        let c = self
+            .class
+            .as_ref()?
+            .get(y as usize * self.width as usize + x as usize)?;
         PixelClass::from_code(*c)
     }
 
     /// Writes the RGB image as a PNG file.
     pub fn save_png(&self, path: &Path) -> Result<(), RenderError> {
-        let png_err = |message: String| RenderError::Png { path: path.to_path_buf(), message };
-        let img = image::RgbImage::from_raw(self.width, self.height, self.rgb8.clone()).ok_or_else(|| png_err("buffer does not match the image size".into()))?;
+        let png_err = |message: String| RenderError::Png {
+            path: path.to_path_buf(),
+            message,
+        };
+        let img = image::RgbImage::from_raw(self.width, self.height, self.rgb8.clone())
+            .ok_or_else(|| png_err("buffer does not match the image size".into()))?;
         img.save(path).map_err(|e| png_err(e.to_string()))
     }
 }
@@ -133,7 +165,13 @@ impl Renderer {
 
     /// A renderer of an already built scene, with default options.
     pub fn from_scene(scene: Scene) -> Renderer {
-        Renderer { scene: Arc::new(scene), options: RenderOptions::default(), tile: Arc::new(NoiseTile::new()), cache: Arc::new(RayCache::default()), refine_all: false }
+        Renderer {
+            scene: Arc::new(scene),
+            options: RenderOptions::default(),
+            tile: Arc::new(NoiseTile::new()),
+            cache: Arc::new(RayCache::default()),
+            refine_all: false,
+        }
     }
 
     /// Builds the scene of `map` with `options`.
@@ -177,39 +215,87 @@ impl Renderer {
         check_camera(camera)?;
         check_pose(world_from_vehicle)?;
         let (w, h) = (camera.width as usize, camera.height as usize);
-        let size_err = |buffer, expected, got| RenderError::BufferSize { camera: camera.name.clone(), buffer, expected, got, width: camera.width, height: camera.height };
+        let size_err = |buffer, expected, got| RenderError::BufferSize {
+            camera: camera.name.clone(),
+            buffer,
+            expected,
+            got,
+            width: camera.width,
+            height: camera.height,
+        };
         if out_rgb8.len() != w * h * 3 {
             return Err(size_err("rgb", w * h * 3, out_rgb8.len()));
         }
-        if let Some(c) = &out_class {
-            if c.len() != w * h {
-                return Err(size_err("class", w * h, c.len()));
-            }
+        if let Some(c) = &out_class
+            && c.len() != w * h
+        {
+            return Err(size_err("class", w * h, c.len()));
         }
         let k = self.options.supersample as usize;
         let focal_px = camera.intrinsics.fx.sqrt() as f32 * camera.intrinsics.fy.sqrt() as f32;
         let vehicles = vehicles::place(&self.scene, look, world_from_vehicle);
-        let rays = CameraRays::new(camera, 1, world_from_vehicle, self.scene.origin(), &self.cache);
-        let lighting = Lighting::new(look, &self.tile, &vehicles, [rays.origin[0], rays.origin[1]]);
+        let rays = CameraRays::new(
+            camera,
+            1,
+            world_from_vehicle,
+            self.scene.origin(),
+            &self.cache,
+        );
+        let lighting = Lighting::new(
+            look,
+            &self.tile,
+            &vehicles,
+            [rays.origin[0], rays.origin[1]],
+        );
         let mut colour = vec![0.0f32; w * h * 3];
-        trace(&self.scene, &rays, &vehicles, focal_px, Some(&lighting), k, self.refine_all, Some(&mut colour), out_class);
+        trace(
+            &self.scene,
+            &rays,
+            &vehicles,
+            focal_px,
+            Some(&lighting),
+            k,
+            self.refine_all,
+            Some(&mut colour),
+            out_class,
+        );
         post::finish(&mut colour, w, h, focal_px, look, camera_index, out_rgb8);
         Ok(())
     }
 
     /// Renders every camera of `rig` (in parallel on the current rayon pool; the bytes do not
     /// depend on the pool's size). Camera `i` gets camera index `i`.
-    pub fn render_rig(&self, rig: &Rig, world_from_vehicle: &Isometry2<f64>, look: &Look, with_class: bool) -> Result<Vec<CameraImage>, RenderError> {
-        let mut out: Vec<CameraImage> = rig.cameras.iter().map(|c| CameraImage::for_camera(c, with_class)).collect();
+    pub fn render_rig(
+        &self,
+        rig: &Rig,
+        world_from_vehicle: &Isometry2<f64>,
+        look: &Look,
+        with_class: bool,
+    ) -> Result<Vec<CameraImage>, RenderError> {
+        let mut out: Vec<CameraImage> = rig
+            .cameras
+            .iter()
+            .map(|c| CameraImage::for_camera(c, with_class))
+            .collect();
         self.render_rig_into(rig, world_from_vehicle, look, &mut out)?;
         Ok(out)
     }
 
     /// Like [`Renderer::render_rig`], into images made by [`CameraImage::for_camera`] (reused
     /// between samples); an image without a class buffer gets no class image.
-    pub fn render_rig_into(&self, rig: &Rig, world_from_vehicle: &Isometry2<f64>, look: &Look, out: &mut [CameraImage]) -> Result<(), RenderError> {
+    pub fn render_rig_into(
+        &self,
+        rig: &Rig,
+        world_from_vehicle: &Isometry2<f64>,
+        look: &Look,
+        out: &mut [CameraImage],
+    ) -> Result<(), RenderError> {
         if out.len() != rig.cameras.len() {
-            return Err(RenderError::OutputCount { rig: rig.name.clone(), cameras: rig.cameras.len(), outputs: out.len() });
+            return Err(RenderError::OutputCount {
+                rig: rig.name.clone(),
+                cameras: rig.cameras.len(),
+                outputs: out.len(),
+            });
         }
         let results: Vec<Result<(), RenderError>> = out
             .par_iter_mut()
@@ -217,7 +303,14 @@ impl Renderer {
             .enumerate()
             .map(|(i, (img, cam))| {
                 img.name.clone_from(&cam.name);
-                self.render_camera(cam, world_from_vehicle, look, i, &mut img.rgb8, img.class.as_deref_mut())
+                self.render_camera(
+                    cam,
+                    world_from_vehicle,
+                    look,
+                    i,
+                    &mut img.rgb8,
+                    img.class.as_deref_mut(),
+                )
             })
             .collect();
         results.into_iter().collect()
@@ -225,7 +318,12 @@ impl Renderer {
 }
 
 fn check_camera(camera: &Camera) -> Result<(), RenderError> {
-    let bad = |reason| Err(RenderError::BadCamera { camera: camera.name.clone(), reason });
+    let bad = |reason| {
+        Err(RenderError::BadCamera {
+            camera: camera.name.clone(),
+            reason,
+        })
+    };
     let k = &camera.intrinsics;
     if camera.width == 0 || camera.height == 0 {
         return bad("zero image size");
@@ -233,7 +331,13 @@ fn check_camera(camera: &Camera) -> Result<(), RenderError> {
     if camera.width > 16_384 || camera.height > 16_384 {
         return bad("image larger than 16384 pixels on a side");
     }
-    if !(k.fx > 0.0 && k.fy > 0.0 && k.fx.is_finite() && k.fy.is_finite() && k.cx.is_finite() && k.cy.is_finite()) {
+    if !(k.fx > 0.0
+        && k.fy > 0.0
+        && k.fx.is_finite()
+        && k.fy.is_finite()
+        && k.cx.is_finite()
+        && k.cy.is_finite())
+    {
         return bad("intrinsics not positive and finite");
     }
     let t = camera.vehicle_from_camera.translation.vector;
@@ -246,7 +350,11 @@ fn check_camera(camera: &Camera) -> Result<(), RenderError> {
 
 fn check_pose(p: &Isometry2<f64>) -> Result<(), RenderError> {
     let (x, y, yaw_rad) = (p.translation.x, p.translation.y, p.rotation.angle());
-    if x.is_finite() && y.is_finite() && yaw_rad.is_finite() { Ok(()) } else { Err(RenderError::BadPose { x, y, yaw_rad }) }
+    if x.is_finite() && y.is_finite() && yaw_rad.is_finite() {
+        Ok(())
+    } else {
+        Err(RenderError::BadPose { x, y, yaw_rad })
+    }
 }
 
 #[cfg(test)]

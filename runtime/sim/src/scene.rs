@@ -14,6 +14,9 @@
 //! [`Scene::ground_class`] is the ground truth at a point: what the renderer draws there with
 //! [`crate::look::Look::plain`], and what the auxiliary BEV segmentation label says.
 
+// `!(x > 0.0)` is deliberate throughout: it rejects NaN, which `x <= 0.0` would let through.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 mod build;
 pub(crate) mod buildings;
 mod grid;
@@ -69,7 +72,10 @@ impl GroundClass {
 
     /// True for painted classes.
     pub fn is_paint(self) -> bool {
-        matches!(self, GroundClass::LaneMarking | GroundClass::StopLine | GroundClass::Crossing)
+        matches!(
+            self,
+            GroundClass::LaneMarking | GroundClass::StopLine | GroundClass::Crossing
+        )
     }
 
     /// A short name, for reports.
@@ -195,7 +201,12 @@ impl Scene {
     /// and blocks.
     pub fn new(map: &HdMap) -> Scene {
         let origin = map_corner(map);
-        let Parts { ground: items, zebras, verticals, lanes } = build::build(map, origin);
+        let Parts {
+            ground: items,
+            zebras,
+            verticals,
+            lanes,
+        } = build::build(map, origin);
 
         let mut min = [f32::INFINITY; 2];
         let mut max = [f32::NEG_INFINITY; 2];
@@ -221,7 +232,9 @@ impl Scene {
         let mut entries = Vec::new();
         for it in &items {
             let (lo, hi) = it.bounds();
-            let Some((c0, c1)) = spec.cell_range(lo, hi) else { continue };
+            let Some((c0, c1)) = spec.cell_range(lo, hi) else {
+                continue;
+            };
             let key = item_key(it);
             for iy in c0[1]..=c1[1] {
                 for ix in c0[0]..=c1[0] {
@@ -319,9 +332,15 @@ impl Scene {
                 ItemKind::ZebraTriangle => {
                     if paint.is_none()
                         && it.triangle_contains(p)
-                        && self.zebras.get(it.index as usize).is_some_and(|z| z.painted(p))
+                        && self
+                            .zebras
+                            .get(it.index as usize)
+                            .is_some_and(|z| z.painted(p))
                     {
-                        paint = Some((GroundClass::Crossing, self.element_ids.len() as u32 + it.index));
+                        paint = Some((
+                            GroundClass::Crossing,
+                            self.element_ids.len() as u32 + it.index,
+                        ));
                     }
                 }
                 ItemKind::CurbSegment | ItemKind::SidewalkSegment => {
@@ -339,8 +358,16 @@ impl Scene {
             }
         }
         let hit = match paint {
-            Some((class, paint_index)) => GroundHit { class, surface, paint_index },
-            None => GroundHit { class: surface, surface, paint_index: NO_PAINT },
+            Some((class, paint_index)) => GroundHit {
+                class,
+                surface,
+                paint_index,
+            },
+            None => GroundHit {
+                class: surface,
+                surface,
+                paint_index: NO_PAINT,
+            },
         };
         (hit, near)
     }
@@ -358,11 +385,19 @@ impl Scene {
     /// appended to `out` (indices into [`Scene::vertical`]).
     pub(crate) fn verticals_near(&self, p: V2, range_m: f32, out: &mut Vec<u32>) {
         let spec = self.vertical_grid.spec;
-        let Some((c0, c1)) = spec.cell_range([p[0] - range_m, p[1] - range_m], [p[0] + range_m, p[1] + range_m]) else { return };
+        let Some((c0, c1)) = spec.cell_range(
+            [p[0] - range_m, p[1] - range_m],
+            [p[0] + range_m, p[1] + range_m],
+        ) else {
+            return;
+        };
         let first = out.len();
         for iy in c0[1]..=c1[1] {
             for ix in c0[0]..=c1[0] {
-                out.extend_from_slice(self.vertical_grid.items_in(iy as usize * spec.nx as usize + ix as usize));
+                out.extend_from_slice(
+                    self.vertical_grid
+                        .items_in(iy as usize * spec.nx as usize + ix as usize),
+                );
             }
         }
         out[first..].sort_unstable();
@@ -391,14 +426,22 @@ fn map_corner(map: &HdMap) -> [f64; 2] {
         .elements
         .iter()
         .flat_map(|e| e.parts.iter().flatten())
-        .chain(map.lanelets.iter().flat_map(|l| l.left.iter().chain(l.right.iter())));
+        .chain(
+            map.lanelets
+                .iter()
+                .flat_map(|l| l.left.iter().chain(l.right.iter())),
+        );
     for p in pts {
         if p.x.is_finite() && p.y.is_finite() {
             min[0] = min[0].min(p.x);
             min[1] = min[1].min(p.y);
         }
     }
-    if min[0].is_finite() { [min[0].floor(), min[1].floor()] } else { [0.0, 0.0] }
+    if min[0].is_finite() {
+        [min[0].floor(), min[1].floor()]
+    } else {
+        [0.0, 0.0]
+    }
 }
 
 #[cfg(test)]
@@ -439,28 +482,62 @@ mod tests {
         assert_eq!(scene.ground_class(p(50.0, -2.0)), GroundClass::StopLine);
         assert_eq!(scene.ground_class(p(50.14, -2.0)), GroundClass::StopLine);
         assert_eq!(scene.ground_class(p(50.16, -2.0)), GroundClass::Road);
-        assert_eq!(scene.ground_class(p(50.0, 1.0)), GroundClass::Road, "stop line ends at the divider");
+        assert_eq!(
+            scene.ground_class(p(50.0, 1.0)),
+            GroundClass::Road,
+            "stop line ends at the divider"
+        );
     }
 
     #[test]
     fn mapped_dashes_paint_only_the_parts() {
         let mut map = straight_road();
-        map.elements.push(element(7, ElementClass::Divider, vec![vec![p(0.0, 1.75), p(3.0, 1.75)], vec![p(12.0, 1.75), p(15.0, 1.75)]], 0.12, DashPhase::Mapped));
+        map.elements.push(element(
+            7,
+            ElementClass::Divider,
+            vec![
+                vec![p(0.0, 1.75), p(3.0, 1.75)],
+                vec![p(12.0, 1.75), p(15.0, 1.75)],
+            ],
+            0.12,
+            DashPhase::Mapped,
+        ));
         let scene = Scene::new(&map);
         assert_eq!(scene.ground_class(p(1.5, 1.75)), GroundClass::LaneMarking);
         assert_eq!(scene.ground_class(p(2.99, 1.75)), GroundClass::LaneMarking);
-        assert_eq!(scene.ground_class(p(3.02, 1.75)), GroundClass::Road, "flat dash end");
-        assert_eq!(scene.ground_class(p(7.0, 1.75)), GroundClass::Road, "gap between mapped dashes");
+        assert_eq!(
+            scene.ground_class(p(3.02, 1.75)),
+            GroundClass::Road,
+            "flat dash end"
+        );
+        assert_eq!(
+            scene.ground_class(p(7.0, 1.75)),
+            GroundClass::Road,
+            "gap between mapped dashes"
+        );
         assert_eq!(scene.ground_class(p(13.0, 1.75)), GroundClass::LaneMarking);
     }
 
     #[test]
     fn unmapped_dashes_follow_a_three_six_pattern() {
         let mut map = straight_road();
-        map.elements.push(element(9, ElementClass::Divider, vec![vec![p(0.0, -1.75), p(90.0, -1.75)]], 0.12, DashPhase::Unmapped));
+        map.elements.push(element(
+            9,
+            ElementClass::Divider,
+            vec![vec![p(0.0, -1.75), p(90.0, -1.75)]],
+            0.12,
+            DashPhase::Unmapped,
+        ));
         let scene = Scene::new(&map);
-        let painted = (0..900).filter(|i| scene.ground_class(p(*i as f64 * 0.1 + 0.05, -1.75)) == GroundClass::LaneMarking).count();
-        assert!((295..=305).contains(&painted), "a third of 90 m painted, got {painted} decimetres");
+        let painted = (0..900)
+            .filter(|i| {
+                scene.ground_class(p(*i as f64 * 0.1 + 0.05, -1.75)) == GroundClass::LaneMarking
+            })
+            .count();
+        assert!(
+            (295..=305).contains(&painted),
+            "a third of 90 m painted, got {painted} decimetres"
+        );
     }
 
     #[test]
@@ -469,7 +546,11 @@ mod tests {
         // A crossing area at x in [30, 34] over the road, with one explicit stripe inside.
         let area = vec![p(30.0, -3.5), p(34.0, -3.5), p(34.0, 3.5), p(30.0, 3.5)];
         map.elements.push(polygon(20, ElementClass::Crossing, area));
-        map.elements.push(polygon(21, ElementClass::Crossing, vec![p(31.0, -3.0), p(31.45, -3.0), p(31.45, 3.0), p(31.0, 3.0)]));
+        map.elements.push(polygon(
+            21,
+            ElementClass::Crossing,
+            vec![p(31.0, -3.0), p(31.45, -3.0), p(31.45, 3.0), p(31.0, 3.0)],
+        ));
         let scene = Scene::new(&map);
         assert_eq!(scene.ground_class(p(31.2, -1.0)), GroundClass::Crossing);
         assert_eq!(scene.ground_class(p(32.5, -1.0)), GroundClass::Road);
@@ -480,15 +561,26 @@ mod tests {
     fn crossing_area_without_stripes_gets_zebra_stripes_across_its_walking_direction() {
         let mut map = straight_road();
         // 7 m across the road (walking along y), 4 m wide (along x).
-        map.elements.push(polygon(20, ElementClass::Crossing, vec![p(30.0, -3.5), p(34.0, -3.5), p(34.0, 3.5), p(30.0, 3.5)]));
+        map.elements.push(polygon(
+            20,
+            ElementClass::Crossing,
+            vec![p(30.0, -3.5), p(34.0, -3.5), p(34.0, 3.5), p(30.0, 3.5)],
+        ));
         let scene = Scene::new(&map);
         assert_eq!(scene.stats().zebra_regions, 1);
         // Stripes are bands of constant y: along a line of constant y the class is constant.
-        let row: Vec<GroundClass> = (0..8).map(|i| scene.ground_class(p(30.25 + i as f64 * 0.5, -1.1))).collect();
+        let row: Vec<GroundClass> = (0..8)
+            .map(|i| scene.ground_class(p(30.25 + i as f64 * 0.5, -1.1)))
+            .collect();
         assert!(row.iter().all(|c| *c == row[0]), "{row:?}");
-        let col: Vec<GroundClass> = (0..28).map(|i| scene.ground_class(p(32.0, -3.375 + i as f64 * 0.25))).collect();
+        let col: Vec<GroundClass> = (0..28)
+            .map(|i| scene.ground_class(p(32.0, -3.375 + i as f64 * 0.25)))
+            .collect();
         let painted = col.iter().filter(|c| **c == GroundClass::Crossing).count();
-        assert!((12..=16).contains(&painted), "about half of the walk painted: {col:?}");
+        assert!(
+            (12..=16).contains(&painted),
+            "about half of the walk painted: {col:?}"
+        );
         assert_eq!(scene.ground_class(p(29.9, -1.0)), GroundClass::Road);
     }
 
@@ -497,26 +589,48 @@ mod tests {
         let mut map = straight_road();
         // A square crossing area (no long axis to go by) with a crosswalk lanelet over it,
         // walked along -y: the stripes must be bands of constant y.
-        map.elements.push(polygon(30, ElementClass::Crossing, vec![p(40.0, -3.5), p(47.0, -3.5), p(47.0, 3.5), p(40.0, 3.5)]));
-        map.lanelets.push(lanelet(32, LaneletKind::Crosswalk, vec![p(47.0, 3.5), p(47.0, -3.5)], vec![p(40.0, 3.5), p(40.0, -3.5)]));
+        map.elements.push(polygon(
+            30,
+            ElementClass::Crossing,
+            vec![p(40.0, -3.5), p(47.0, -3.5), p(47.0, 3.5), p(40.0, 3.5)],
+        ));
+        map.lanelets.push(lanelet(
+            32,
+            LaneletKind::Crosswalk,
+            vec![p(47.0, 3.5), p(47.0, -3.5)],
+            vec![p(40.0, 3.5), p(40.0, -3.5)],
+        ));
         let scene = Scene::new(&map);
         assert_eq!(scene.stats().zebra_regions, 1);
         for y in [-3.1, -1.1, 0.9, 2.9] {
-            let row: Vec<GroundClass> = (0..13).map(|i| scene.ground_class(p(40.3 + i as f64 * 0.5, y))).collect();
+            let row: Vec<GroundClass> = (0..13)
+                .map(|i| scene.ground_class(p(40.3 + i as f64 * 0.5, y)))
+                .collect();
             assert!(row.iter().all(|c| *c == row[0]), "y {y}: {row:?}");
         }
-        let along: Vec<GroundClass> = (0..14).map(|i| scene.ground_class(p(43.6, 3.25 - i as f64 * 0.5))).collect();
-        assert!(along.contains(&GroundClass::Crossing) && along.contains(&GroundClass::Road), "{along:?}");
+        let along: Vec<GroundClass> = (0..14)
+            .map(|i| scene.ground_class(p(43.6, 3.25 - i as f64 * 0.5)))
+            .collect();
+        assert!(
+            along.contains(&GroundClass::Crossing) && along.contains(&GroundClass::Road),
+            "{along:?}"
+        );
     }
 
     #[test]
     fn road_under_a_square_crossing_sets_stripes_parallel_to_it() {
         let mut map = straight_road();
-        map.elements.push(polygon(30, ElementClass::Crossing, vec![p(40.0, -3.0), p(46.0, -3.0), p(46.0, 3.0), p(40.0, 3.0)]));
+        map.elements.push(polygon(
+            30,
+            ElementClass::Crossing,
+            vec![p(40.0, -3.0), p(46.0, -3.0), p(46.0, 3.0), p(40.0, 3.0)],
+        ));
         let scene = Scene::new(&map);
         // The road runs along x: stripes run along x too, i.e. bands of constant y.
         for y in [-2.6, -0.6, 1.4] {
-            let row: Vec<GroundClass> = (0..11).map(|i| scene.ground_class(p(40.3 + i as f64 * 0.5, y))).collect();
+            let row: Vec<GroundClass> = (0..11)
+                .map(|i| scene.ground_class(p(40.3 + i as f64 * 0.5, y)))
+                .collect();
             assert!(row.iter().all(|c| *c == row[0]), "y {y}: {row:?}");
         }
     }
@@ -525,9 +639,25 @@ mod tests {
     fn walkways_are_sidewalk_and_sidewalk_lines_the_road() {
         let mut map = straight_road();
         // A road without curbs: 3 m of sidewalk along it, then grass.
-        map.lanelets.push(lanelet(42, LaneletKind::Road, vec![p(0.0, 103.5), p(30.0, 103.5)], vec![p(0.0, 100.0), p(30.0, 100.0)]));
-        map.lanelets.push(lanelet(40, LaneletKind::Walkway, vec![p(0.0, 20.0), p(10.0, 20.0)], vec![p(0.0, 18.0), p(10.0, 18.0)]));
-        let mut border = element(41, ElementClass::Boundary, vec![vec![p(0.0, -30.0), p(10.0, -30.0)]], 0.0, DashPhase::Solid);
+        map.lanelets.push(lanelet(
+            42,
+            LaneletKind::Road,
+            vec![p(0.0, 103.5), p(30.0, 103.5)],
+            vec![p(0.0, 100.0), p(30.0, 100.0)],
+        ));
+        map.lanelets.push(lanelet(
+            40,
+            LaneletKind::Walkway,
+            vec![p(0.0, 20.0), p(10.0, 20.0)],
+            vec![p(0.0, 18.0), p(10.0, 18.0)],
+        ));
+        let mut border = element(
+            41,
+            ElementClass::Boundary,
+            vec![vec![p(0.0, -30.0), p(10.0, -30.0)]],
+            0.0,
+            DashPhase::Solid,
+        );
         border.boundary = Some(BoundaryKind::RoadBorder);
         map.elements.push(border);
         let scene = Scene::new(&map);

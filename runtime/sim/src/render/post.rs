@@ -10,7 +10,15 @@ use crate::scene::hash64;
 use super::texture::gaussian;
 
 /// Turns `acc` (RGB per pixel, `[0, 1]`) into `out` (RGB8).
-pub(crate) fn finish(acc: &mut [f32], width: usize, height: usize, focal_px: f32, look: &Look, camera_index: usize, out: &mut [u8]) {
+pub(crate) fn finish(
+    acc: &mut [f32],
+    width: usize,
+    height: usize,
+    focal_px: f32,
+    look: &Look,
+    camera_index: usize,
+    out: &mut [u8],
+) {
     let scale = focal_px / REFERENCE_FOCAL_PX;
     let blur = look.blur_sigma_px * scale;
     if blur > 0.05 {
@@ -31,7 +39,9 @@ pub(crate) fn finish(acc: &mut [f32], width: usize, height: usize, focal_px: f32
 /// Separable Gaussian blur of an RGB float image, edges clamped.
 fn gaussian_blur(img: &mut [f32], width: usize, height: usize, sigma: f32) {
     let radius = (3.0 * sigma).ceil() as isize;
-    let mut kernel: Vec<f32> = (-radius..=radius).map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp()).collect();
+    let mut kernel: Vec<f32> = (-radius..=radius)
+        .map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp())
+        .collect();
     let sum: f32 = kernel.iter().sum();
     for k in kernel.iter_mut() {
         *k /= sum;

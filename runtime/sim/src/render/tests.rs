@@ -21,7 +21,10 @@ fn model_camera(c: &Camera) -> Camera {
 
 fn model_rig() -> Rig {
     let rig = Rig::default_six();
-    Rig { name: rig.name.clone(), cameras: rig.cameras.iter().map(model_camera).collect() }
+    Rig {
+        name: rig.name.clone(),
+        cameras: rig.cameras.iter().map(model_camera).collect(),
+    }
 }
 
 fn maps_dir() -> PathBuf {
@@ -32,14 +35,22 @@ fn maps_dir() -> PathBuf {
 fn bundled() -> &'static [(String, HdMap, Renderer)] {
     static MAPS: OnceLock<Vec<(String, HdMap, Renderer)>> = OnceLock::new();
     MAPS.get_or_init(|| {
-        ["karlsruhe_fzi/mapping_example.osm", "tokyo_tier4/lanelet2_map.osm"]
-            .iter()
-            .map(|rel| {
-                let map = load_map(&maps_dir().join(rel), &LoadOptions::default()).expect("bundled map loads");
-                let renderer = Renderer::new(&map);
-                (rel.split('/').next().unwrap_or(rel).to_string(), map, renderer)
-            })
-            .collect()
+        [
+            "karlsruhe_fzi/mapping_example.osm",
+            "tokyo_tier4/lanelet2_map.osm",
+        ]
+        .iter()
+        .map(|rel| {
+            let map = load_map(&maps_dir().join(rel), &LoadOptions::default())
+                .expect("bundled map loads");
+            let renderer = Renderer::new(&map);
+            (
+                rel.split('/').next().unwrap_or(rel).to_string(),
+                map,
+                renderer,
+            )
+        })
+        .collect()
     })
 }
 
@@ -57,10 +68,18 @@ fn centre_line(left: &[Point2<f64>], right: &[Point2<f64>], n: usize) -> Vec<Poi
         }
         p[p.len() - 1]
     };
-    (0..=n).map(|k| Point2::from((at(left, k as f64 / n as f64).coords + at(right, k as f64 / n as f64).coords) * 0.5)).collect()
+    (0..=n)
+        .map(|k| {
+            Point2::from(
+                (at(left, k as f64 / n as f64).coords + at(right, k as f64 / n as f64).coords)
+                    * 0.5,
+            )
+        })
+        .collect()
 }
 
-/// `count` on-road poses: the middles of road lanelets longer than 12 m, spread evenly over the
+/// `count` on-road poses: the middles of road lanelets longer than 12 m and wider than 2.8 m,
+/// spread evenly over the
 /// map's lanelet list, heading along them.
 fn road_poses(map: &HdMap, count: usize) -> Vec<Isometry2<f64>> {
     let all: Vec<Isometry2<f64>> = map
@@ -70,14 +89,18 @@ fn road_poses(map: &HdMap, count: usize) -> Vec<Isometry2<f64>> {
         .filter_map(|l| {
             let c = centre_line(&l.left, &l.right, 20);
             let length: f64 = c.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
-            (length > 12.0).then(|| {
+            // Car lanes only (bicycle lanes are road lanelets too, often beside a wall).
+            let width = (l.left[l.left.len() / 2] - l.right[l.right.len() / 2]).norm();
+            (length > 12.0 && width > 2.8).then(|| {
                 let (a, b) = (c[9], c[11]);
                 let d = b - a;
                 Isometry2::new(c[10].coords, d.y.atan2(d.x))
             })
         })
         .collect();
-    (0..count).filter_map(|i| all.get(i * all.len() / count.max(1)).copied()).collect()
+    (0..count)
+        .filter_map(|i| all.get(i * all.len() / count.max(1)).copied())
+        .collect()
 }
 
 /// Of 40 on-road poses, the one with the most paint on the ground 4-30 m ahead.
@@ -113,14 +136,26 @@ fn same_seed_same_bytes_on_one_and_two_threads() {
     let pose = Isometry2::new(Vector2::new(30.0, -1.75), 0.05);
     let look = Look::sample(5);
     let rig = look.jitter_rig(&rig);
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-    let a = one.install(|| renderer.render_rig(&rig, &pose, &look, true)).unwrap();
-    let b = two.install(|| renderer.render_rig(&rig, &pose, &look, true)).unwrap();
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let two = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let a = one
+        .install(|| renderer.render_rig(&rig, &pose, &look, true))
+        .unwrap();
+    let b = two
+        .install(|| renderer.render_rig(&rig, &pose, &look, true))
+        .unwrap();
     let c = renderer.render_rig(&rig, &pose, &look, true).unwrap();
     assert_eq!(a, b);
     assert_eq!(a, c);
-    let other = renderer.render_rig(&rig, &pose, &Look::sample(6), false).unwrap();
+    let other = renderer
+        .render_rig(&rig, &pose, &Look::sample(6), false)
+        .unwrap();
     assert_ne!(a[1].rgb8, other[1].rgb8, "another seed, another image");
 }
 
@@ -130,23 +165,65 @@ fn render_camera_rejects_bad_buffers_poses_and_options() {
     let cam = model_camera(&Rig::default_six().cameras[1]);
     let pose = Isometry2::identity();
     let mut rgb = vec![0u8; 10];
-    let err = renderer.render_camera(&cam, &pose, &Look::plain(), 0, &mut rgb, None).unwrap_err();
-    assert!(matches!(err, RenderError::BufferSize { buffer: "rgb", expected: 122880, got: 10, .. }), "{err}");
+    let err = renderer
+        .render_camera(&cam, &pose, &Look::plain(), 0, &mut rgb, None)
+        .unwrap_err();
+    assert!(
+        matches!(
+            err,
+            RenderError::BufferSize {
+                buffer: "rgb",
+                expected: 122880,
+                got: 10,
+                ..
+            }
+        ),
+        "{err}"
+    );
     assert!(err.to_string().contains("CAM_FRONT"), "{err}");
     let mut rgb = vec![0u8; 320 * 128 * 3];
     let mut class = vec![0u8; 5];
-    let err = renderer.render_camera(&cam, &pose, &Look::plain(), 0, &mut rgb, Some(&mut class)).unwrap_err();
-    assert!(matches!(err, RenderError::BufferSize { buffer: "class", .. }), "{err}");
+    let err = renderer
+        .render_camera(&cam, &pose, &Look::plain(), 0, &mut rgb, Some(&mut class))
+        .unwrap_err();
+    assert!(
+        matches!(
+            err,
+            RenderError::BufferSize {
+                buffer: "class",
+                ..
+            }
+        ),
+        "{err}"
+    );
     let bad_pose = Isometry2::new(Vector2::new(f64::NAN, 0.0), 0.0);
-    assert!(matches!(renderer.render_camera(&cam, &bad_pose, &Look::plain(), 0, &mut rgb, None), Err(RenderError::BadPose { .. })));
+    assert!(matches!(
+        renderer.render_camera(&cam, &bad_pose, &Look::plain(), 0, &mut rgb, None),
+        Err(RenderError::BadPose { .. })
+    ));
     let mut zero = cam.clone();
     zero.width = 0;
-    let err = renderer.render_camera(&zero, &pose, &Look::plain(), 0, &mut rgb, None).unwrap_err();
-    assert!(matches!(err, RenderError::BadCamera { .. }) && err.to_string().contains("CAM_FRONT"), "{err}");
-    assert!(matches!(Renderer::with_options(&straight_road(), RenderOptions { supersample: 0 }), Err(RenderError::BadSupersample(0))));
+    let err = renderer
+        .render_camera(&zero, &pose, &Look::plain(), 0, &mut rgb, None)
+        .unwrap_err();
+    assert!(
+        matches!(err, RenderError::BadCamera { .. }) && err.to_string().contains("CAM_FRONT"),
+        "{err}"
+    );
+    assert!(matches!(
+        Renderer::with_options(&straight_road(), RenderOptions { supersample: 0 }),
+        Err(RenderError::BadSupersample(0))
+    ));
     let rig = model_rig();
     let mut out = vec![CameraImage::for_camera(&rig.cameras[0], false)];
-    assert!(matches!(renderer.render_rig_into(&rig, &pose, &Look::plain(), &mut out), Err(RenderError::OutputCount { cameras: 6, outputs: 1, .. })));
+    assert!(matches!(
+        renderer.render_rig_into(&rig, &pose, &Look::plain(), &mut out),
+        Err(RenderError::OutputCount {
+            cameras: 6,
+            outputs: 1,
+            ..
+        })
+    ));
 }
 
 /// For each pose and camera, projects marking points (every 0.5 m along dividers and stop
@@ -155,7 +232,12 @@ fn render_camera_rejects_bad_buffers_poses_and_options() {
 /// (the pixel is not wider than the paint there); its pixel must then say that marking, unless
 /// an upright (pole, barrier) stands in front. Lanelet centres must show what the scene holds
 /// at their pixel centre, and at least 95 % of them road or paint on it.
-fn check_markings(renderer: &Renderer, map: &HdMap, poses: &[Isometry2<f64>], k: u32) -> (usize, usize, usize) {
+fn check_markings(
+    renderer: &Renderer,
+    map: &HdMap,
+    poses: &[Isometry2<f64>],
+    k: u32,
+) -> (usize, usize, usize) {
     let mut r = renderer.clone();
     r.set_options(RenderOptions { supersample: k }).unwrap();
     let rig = model_rig();
@@ -188,39 +270,80 @@ fn check_markings(renderer: &Renderer, map: &HdMap, poses: &[Isometry2<f64>], k:
                         let n = ((w[1] - w[0]).norm() / 0.5).ceil().max(1.0) as usize;
                         for i in 0..n {
                             let p = w[0] + (w[1] - w[0]) * ((i as f64 + 0.5) / n as f64);
-                            let Some((x, y, q)) = pixel_of(&p, 20.0) else { continue };
+                            let Some((x, y, q)) = pixel_of(&p, 20.0) else {
+                                continue;
+                            };
                             if scene.ground_class(q) != class {
                                 continue;
                             }
                             let got = img.class_at(x, y).unwrap();
-                            if matches!(got, PixelClass::Pole | PixelClass::Barrier | PixelClass::Vehicle) {
+                            if matches!(
+                                got,
+                                PixelClass::Pole | PixelClass::Barrier | PixelClass::Vehicle
+                            ) {
                                 occluded += 1;
                                 continue;
                             }
-                            assert_eq!(got, PixelClass::from(class), "{} pose {pose:?} element {} at {p} -> pixel {x},{y}", cam.name, e.id);
+                            assert_eq!(
+                                got,
+                                PixelClass::from(class),
+                                "{} pose {pose:?} element {} at {p} -> pixel {x},{y}",
+                                cam.name,
+                                e.id
+                            );
                             checked += 1;
                         }
                     }
                 }
             }
-            let is_road = |c: PixelClass| matches!(c, PixelClass::Road | PixelClass::LaneMarking | PixelClass::StopLine | PixelClass::Crossing);
-            for l in map.lanelets.iter().filter(|l| l.kind == LaneletKind::Road && l.left.len() >= 2 && l.right.len() >= 2) {
+            let is_road = |c: PixelClass| {
+                matches!(
+                    c,
+                    PixelClass::Road
+                        | PixelClass::LaneMarking
+                        | PixelClass::StopLine
+                        | PixelClass::Crossing
+                )
+            };
+            for l in map
+                .lanelets
+                .iter()
+                .filter(|l| l.kind == LaneletKind::Road && l.left.len() >= 2 && l.right.len() >= 2)
+            {
                 let length: f64 = l.left.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
-                let centre = centre_line(&l.left, &l.right, ((length / 2.0).ceil() as usize).clamp(2, 200));
+                let centre = centre_line(
+                    &l.left,
+                    &l.right,
+                    ((length / 2.0).ceil() as usize).clamp(2, 200),
+                );
                 for p in &centre[1..centre.len() - 1] {
-                    let Some((x, y, q)) = pixel_of(p, 20.0) else { continue };
+                    let Some((x, y, q)) = pixel_of(p, 20.0) else {
+                        continue;
+                    };
                     let got = img.class_at(x, y).unwrap();
-                    if matches!(got, PixelClass::Pole | PixelClass::Barrier | PixelClass::Vehicle) {
+                    if matches!(
+                        got,
+                        PixelClass::Pole | PixelClass::Barrier | PixelClass::Vehicle
+                    ) {
                         continue;
                     }
-                    assert_eq!(got, PixelClass::from(scene.ground_class(q)), "{} lanelet {} centre {p}", cam.name, l.id);
+                    assert_eq!(
+                        got,
+                        PixelClass::from(scene.ground_class(q)),
+                        "{} lanelet {} centre {p}",
+                        cam.name,
+                        l.id
+                    );
                     road_checked += 1;
                     road_ok += is_road(got) as usize;
                 }
             }
         }
     }
-    assert!(road_ok * 100 >= road_checked * 95, "only {road_ok} of {road_checked} lanelet centres look like road");
+    assert!(
+        road_ok * 100 >= road_checked * 95,
+        "only {road_ok} of {road_checked} lanelet centres look like road"
+    );
     (checked, occluded, road_checked)
 }
 
@@ -228,10 +351,16 @@ fn check_markings(renderer: &Renderer, map: &HdMap, poses: &[Isometry2<f64>], k:
 fn markings_land_where_the_rig_projects_them_on_a_hand_built_road() {
     let map = straight_road();
     let renderer = Renderer::new(&map);
-    let poses = [Isometry2::new(Vector2::new(38.0, -1.75), 0.0), Isometry2::new(Vector2::new(60.0, 1.75), std::f64::consts::PI - 0.1)];
+    let poses = [
+        Isometry2::new(Vector2::new(38.0, -1.75), 0.0),
+        Isometry2::new(Vector2::new(60.0, 1.75), std::f64::consts::PI - 0.1),
+    ];
     for k in [1, 2, 3] {
         let (checked, occluded, road) = check_markings(&renderer, &map, &poses, k);
-        assert!(checked > 40 && road > 20, "k {k}: {checked} marking points, {occluded} occluded, {road} road");
+        assert!(
+            checked > 40 && road > 20,
+            "k {k}: {checked} marking points, {occluded} occluded, {road} road"
+        );
     }
 }
 
@@ -241,9 +370,17 @@ fn markings_land_where_the_rig_projects_them_on_both_bundled_maps() {
         let poses = road_poses(map, 4);
         assert_eq!(poses.len(), 4, "{name}");
         let (checked, occluded, road) = check_markings(renderer, map, &poses, 1);
-        eprintln!("{name}: {checked} marking points agree, {occluded} occluded, {road} lanelet centres");
-        assert!(checked >= 40, "{name}: only {checked} marking points checked ({occluded} occluded)");
-        assert!(occluded * 5 <= checked, "{name}: {occluded} of {checked} occluded");
+        eprintln!(
+            "{name}: {checked} marking points agree, {occluded} occluded, {road} lanelet centres"
+        );
+        assert!(
+            checked >= 40,
+            "{name}: only {checked} marking points checked ({occluded} occluded)"
+        );
+        assert!(
+            occluded * 5 <= checked,
+            "{name}: {occluded} of {checked} occluded"
+        );
         assert!(road >= 30, "{name}: {road} lanelet centres");
     }
 }
@@ -253,20 +390,44 @@ fn horizon_is_level_in_the_front_camera_and_the_back_camera_sees_the_road_behind
     // A 2 km square of road: no blocks near, the ground reaches the horizon.
     let mut map = crate::scene::test_maps::empty_map();
     let sq = |x: f64, y: f64| Point2::new(x, y);
-    map.lanelets.push(crate::scene::test_maps::lanelet(1, LaneletKind::Road, vec![sq(-1000.0, 1000.0), sq(1000.0, 1000.0)], vec![sq(-1000.0, -1000.0), sq(1000.0, -1000.0)]));
+    map.lanelets.push(crate::scene::test_maps::lanelet(
+        1,
+        LaneletKind::Road,
+        vec![sq(-1000.0, 1000.0), sq(1000.0, 1000.0)],
+        vec![sq(-1000.0, -1000.0), sq(1000.0, -1000.0)],
+    ));
     let renderer = Renderer::with_options(&map, RenderOptions { supersample: 1 }).unwrap();
     let rig = model_rig();
     let pose = Isometry2::new(Vector2::new(3.0, -2.0), 0.4);
-    let images = renderer.render_rig(&rig, &pose, &Look::plain(), true).unwrap();
+    let images = renderer
+        .render_rig(&rig, &pose, &Look::plain(), true)
+        .unwrap();
     let front = &images[1];
     let cam = &rig.cameras[1];
-    let rows: Vec<u32> = (0..front.width).map(|x| (0..front.height).find(|&y| front.class_at(x, y) != Some(PixelClass::Sky)).unwrap_or(front.height)).collect();
+    let rows: Vec<u32> = (0..front.width)
+        .map(|x| {
+            (0..front.height)
+                .find(|&y| front.class_at(x, y) != Some(PixelClass::Sky))
+                .unwrap_or(front.height)
+        })
+        .collect();
     let (lo, hi) = (*rows.iter().min().unwrap(), *rows.iter().max().unwrap());
     assert!(hi - lo <= 1, "horizon rows {lo}..{hi}");
     // Where the camera model puts the horizon: the row of a far point straight ahead.
-    let far = cam.vehicle_from_camera * Point3::new(0.0, 0.0, 0.0) + cam.vehicle_from_camera.rotation * nalgebra::Vector3::new(0.0, 0.0, 1.0e6);
-    let horizon = cam.project_vehicle(&Point3::new(far.x, far.y, cam.vehicle_from_camera.translation.z)).unwrap();
-    assert!((lo as f64 - horizon.y).abs() <= 1.0, "horizon row {lo} vs model {}", horizon.y);
+    let far = cam.vehicle_from_camera * Point3::new(0.0, 0.0, 0.0)
+        + cam.vehicle_from_camera.rotation * nalgebra::Vector3::new(0.0, 0.0, 1.0e6);
+    let horizon = cam
+        .project_vehicle(&Point3::new(
+            far.x,
+            far.y,
+            cam.vehicle_from_camera.translation.z,
+        ))
+        .unwrap();
+    assert!(
+        (lo as f64 - horizon.y).abs() <= 1.0,
+        "horizon row {lo} vs model {}",
+        horizon.y
+    );
     // The back camera's lower middle sees road behind the vehicle.
     let back = &images[4];
     assert_eq!(back.name, "CAM_BACK");
@@ -312,25 +473,57 @@ fn cheap_path_matches_native_render_and_resize() {
         let cam = &rig.cameras[cam_index];
         let mut full = vec![0u8; 1600 * 900 * 3];
         let mut full_class = vec![0u8; 1600 * 900];
-        native.render_camera(cam, &pose, &look, cam_index, &mut full, Some(&mut full_class)).unwrap();
+        native
+            .render_camera(
+                cam,
+                &pose,
+                &look,
+                cam_index,
+                &mut full,
+                Some(&mut full_class),
+            )
+            .unwrap();
         let mut reference = vec![0u8; 320 * 128 * 3];
         resizer.run(&full, &mut reference).unwrap();
         let small = model_camera(cam);
         let mut cheap = vec![0u8; 320 * 128 * 3];
         let mut cheap_class = vec![0u8; 320 * 128];
-        renderer.render_camera(&small, &pose, &look, cam_index, &mut cheap, Some(&mut cheap_class)).unwrap();
+        renderer
+            .render_camera(
+                &small,
+                &pose,
+                &look,
+                cam_index,
+                &mut cheap,
+                Some(&mut cheap_class),
+            )
+            .unwrap();
         let (mean, p99) = diff_stats(&cheap, &reference);
         let mut uniform = renderer.clone();
         uniform.refine_all = true;
         let mut all = vec![0u8; 320 * 128 * 3];
-        uniform.render_camera(&small, &pose, &look, cam_index, &mut all, None).unwrap();
+        uniform
+            .render_camera(&small, &pose, &look, cam_index, &mut all, None)
+            .unwrap();
         let (umean, up99) = diff_stats(&all, &reference);
-        eprintln!("uniform {}x{} everywhere {}: mean {umean:.3}, p99 {up99}", renderer.options().supersample, renderer.options().supersample, cam.name);
+        eprintln!(
+            "uniform {}x{} everywhere {}: mean {umean:.3}, p99 {up99}",
+            renderer.options().supersample,
+            renderer.options().supersample,
+            cam.name
+        );
         let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/render-check");
         if std::fs::create_dir_all(&dir).is_ok() {
             let save = |tag: &str, rgb: &[u8]| {
-                let img = CameraImage { name: cam.name.clone(), width: 320, height: 128, rgb8: rgb.to_vec(), class: None };
-                img.save_png(&dir.join(format!("cheap_path_{}_{tag}.png", cam.name))).unwrap();
+                let img = CameraImage {
+                    name: cam.name.clone(),
+                    width: 320,
+                    height: 128,
+                    rgb8: rgb.to_vec(),
+                    class: None,
+                };
+                img.save_png(&dir.join(format!("cheap_path_{}_{tag}.png", cam.name)))
+                    .unwrap();
             };
             save("direct", &cheap);
             save("native_resized", &reference);
@@ -341,7 +534,11 @@ fn cheap_path_matches_native_render_and_resize() {
             for x in 0..320usize {
                 let a = cheap_class[y * 320 + x];
                 let b = full_class[(260 + 5 * y + 2) * 1600 + 5 * x + 2];
-                let is_mark = |c: u8| PixelClass::from_code(c).and_then(PixelClass::ground).is_some_and(GroundClass::is_paint);
+                let is_mark = |c: u8| {
+                    PixelClass::from_code(c)
+                        .and_then(PixelClass::ground)
+                        .is_some_and(GroundClass::is_paint)
+                };
                 if is_mark(a) || is_mark(b) {
                     either += 1;
                     agree += (a == b) as usize;
@@ -349,43 +546,84 @@ fn cheap_path_matches_native_render_and_resize() {
             }
         }
         let agreement = agree as f64 / either.max(1) as f64;
-        eprintln!("cheap path {}: mean |d| {mean:.3}, p99 {p99}, marking agreement {agreement:.4} of {either}", cam.name);
-        assert!(mean <= 2.0 && p99 <= 25, "{}: mean {mean:.3} p99 {p99}", cam.name);
+        eprintln!(
+            "cheap path {}: mean |d| {mean:.3}, p99 {p99}, marking agreement {agreement:.4} of {either}",
+            cam.name
+        );
+        assert!(
+            mean <= 2.0 && p99 <= 25,
+            "{}: mean {mean:.3} p99 {p99}",
+            cam.name
+        );
         if either > 50 {
             with_markings += 1;
-            assert!(agreement >= 0.99, "{}: marking agreement {agreement:.4}", cam.name);
+            assert!(
+                agreement >= 0.99,
+                "{}: marking agreement {agreement:.4}",
+                cam.name
+            );
         }
     }
-    assert_eq!(with_markings, 2, "too few cameras with markings for the comparison to mean anything");
+    assert_eq!(
+        with_markings, 2,
+        "too few cameras with markings for the comparison to mean anything"
+    );
 }
 
-/// Writes the render-check images: each bundled map at an on-road pose, six model-resolution
+/// Writes the render-check images: each bundled map at its on-road pose with the most paint
+/// ahead, six model-resolution
 /// cameras as a 3x2 mosaic (plain and sampled looks), and the native front camera.
 #[test]
 fn render_check_images() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../target/render-check");
     std::fs::create_dir_all(&dir).unwrap();
     for (name, map, renderer) in bundled() {
-        let pose = road_poses(map, 5)[2];
-        for (tag, look) in [("plain", Look::plain()), ("look7", Look::sample(7))] {
+        let pose = busiest_pose(map, renderer);
+        for (tag, look) in [
+            ("plain", Look::plain()),
+            ("look2", Look::sample(2)),
+            ("look9", Look::sample(9)),
+        ] {
             let rig = look.jitter_rig(&model_rig());
             let images = renderer.render_rig(&rig, &pose, &look, false).unwrap();
             let mosaic = mosaic(&images);
-            mosaic.save_png(&dir.join(format!("{name}_{tag}_rig.png"))).unwrap();
+            mosaic
+                .save_png(&dir.join(format!("{name}_{tag}_rig.png")))
+                .unwrap();
         }
         let front = &Rig::default_six().cameras[1];
         let mut img = CameraImage::for_camera(front, false);
         let mut r = renderer.clone();
         r.set_options(RenderOptions { supersample: 1 }).unwrap();
-        r.render_camera(front, &pose, &Look::plain(), 1, &mut img.rgb8, None).unwrap();
-        img.save_png(&dir.join(format!("{name}_plain_front_native.png"))).unwrap();
+        r.render_camera(front, &pose, &Look::plain(), 1, &mut img.rgb8, None)
+            .unwrap();
+        img.save_png(&dir.join(format!("{name}_plain_front_native.png")))
+            .unwrap();
+        let look = Look::sample(2);
+        r.render_camera(
+            &look.jitter_rig(&Rig::default_six()).cameras[1],
+            &pose,
+            &look,
+            1,
+            &mut img.rgb8,
+            None,
+        )
+        .unwrap();
+        img.save_png(&dir.join(format!("{name}_look2_front_native.png")))
+            .unwrap();
     }
 }
 
 /// Six images in the rig's order as a 3x2 mosaic (front row: FL, F, FR; back row: BL, B, BR).
 fn mosaic(images: &[CameraImage]) -> CameraImage {
     let (w, h) = (images[0].width as usize, images[0].height as usize);
-    let mut out = CameraImage { name: "mosaic".into(), width: (3 * w) as u32, height: (2 * h) as u32, rgb8: vec![0; 6 * w * h * 3], class: None };
+    let mut out = CameraImage {
+        name: "mosaic".into(),
+        width: (3 * w) as u32,
+        height: (2 * h) as u32,
+        rgb8: vec![0; 6 * w * h * 3],
+        class: None,
+    };
     for (i, img) in images.iter().enumerate() {
         let (ox, oy) = ((i % 3) * w, (i / 3) * h);
         for y in 0..h {
@@ -400,7 +638,11 @@ fn mosaic(images: &[CameraImage]) -> CameraImage {
 #[test]
 fn every_crossing_polygon_of_the_bundled_maps_is_painted() {
     for (name, map, renderer) in bundled() {
-        for e in map.elements.iter().filter(|e| e.class == ElementClass::Crossing && e.shape == MapShape::Polygon) {
+        for e in map
+            .elements
+            .iter()
+            .filter(|e| e.class == ElementClass::Crossing && e.shape == MapShape::Polygon)
+        {
             let ring = &e.parts[0];
             let (mut lo, mut hi) = (ring[0], ring[0]);
             for p in ring {
@@ -410,12 +652,18 @@ fn every_crossing_polygon_of_the_bundled_maps_is_painted() {
             let mut painted = 0;
             for i in 0..40 {
                 for j in 0..40 {
-                    let p = Point2::new(lo.x + (hi.x - lo.x) * (i as f64 + 0.5) / 40.0, lo.y + (hi.y - lo.y) * (j as f64 + 0.5) / 40.0);
+                    let p = Point2::new(
+                        lo.x + (hi.x - lo.x) * (i as f64 + 0.5) / 40.0,
+                        lo.y + (hi.y - lo.y) * (j as f64 + 0.5) / 40.0,
+                    );
                     painted += (renderer.scene().ground_class(p) == GroundClass::Crossing) as usize;
                 }
             }
-            assert!(painted > 50, "{name}: crossing {} has {painted} painted samples", e.id);
+            assert!(
+                painted > 50,
+                "{name}: crossing {} has {painted} painted samples",
+                e.id
+            );
         }
     }
 }
-

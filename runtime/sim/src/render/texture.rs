@@ -40,7 +40,10 @@ impl NoiseTile {
         let (ix1, iy1) = ((ix + 1) & MASK, (iy + 1) & MASK);
         let v = |x: i32, y: i32| -> f32 {
             // In range by the masks above.
-            self.values.get((y as usize) * TILE + x as usize).copied().unwrap_or(0.0)
+            self.values
+                .get((y as usize) * TILE + x as usize)
+                .copied()
+                .unwrap_or(0.0)
         };
         let a = v(ix, iy) + (v(ix1, iy) - v(ix, iy)) * tx;
         let b = v(ix, iy1) + (v(ix1, iy1) - v(ix, iy1)) * tx;
@@ -95,6 +98,9 @@ mod tests {
         }
         let mean = s / n as f64;
         let var = s2 / n as f64 - mean * mean;
-        assert!(mean.abs() < 0.02 && (var - 1.0).abs() < 0.03, "mean {mean} var {var}");
+        assert!(
+            mean.abs() < 0.02 && (var - 1.0).abs() < 0.03,
+            "mean {mean} var {var}"
+        );
     }
 }

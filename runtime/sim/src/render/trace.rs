@@ -44,7 +44,8 @@ struct Hit {
 /// gets colours if `lighting` is given; `class` gets each centre ray's [`PixelClass`]. With
 /// `k > 1` (and `lighting`), pixels that need it are refined to `k x k` rays; `refine_all`
 /// refines every pixel (uniform supersampling).
-#[allow(clippy::too_many_arguments)]
+// Several per-pixel buffers share one index: a range loop reads clearer than zipped iterators.
+#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
 pub(crate) fn trace(
     scene: &Scene,
     rays: &CameraRays,
@@ -68,22 +69,27 @@ pub(crate) fn trace(
     uprights.extend(vehicles.iter().map(|v| v.body));
     let (tw, th) = (w.div_ceil(TILE_PX), h.div_ceil(TILE_PX));
     let refining = k > 1 && lighting.is_some();
-    let mut tiles: Vec<Vec<u32>> = if refining { vec![Vec::new(); tw * th] } else { Vec::new() };
+    let mut tiles: Vec<Vec<u32>> = if refining {
+        vec![Vec::new(); tw * th]
+    } else {
+        Vec::new()
+    };
     let mut refine = vec![refine_all && refining; if refining { w * h } else { 0 }];
     let mut depth = vec![f32::INFINITY; w * h];
     let mut hit_id = vec![u32::MAX; w * h];
     for (j, v) in uprights.iter().enumerate() {
-        let Some((x0, y0, x1, y1)) = rays.screen_bounds(&v.hull()) else { continue };
+        let Some((x0, y0, x1, y1)) = rays.screen_bounds(&v.hull()) else {
+            continue;
+        };
         for sy in y0..=y1 {
             let row = sy * w;
             for sx in x0..=x1 {
-                if let Some(t) = v.intersect(o, rays.dir(sx, sy)) {
-                    if let Some(dz) = depth.get_mut(row + sx) {
-                        if t < *dz {
-                            *dz = t;
-                            hit_id[row + sx] = j as u32;
-                        }
-                    }
+                if let Some(t) = v.intersect(o, rays.dir(sx, sy))
+                    && let Some(dz) = depth.get_mut(row + sx)
+                    && t < *dz
+                {
+                    *dz = t;
+                    hit_id[row + sx] = j as u32;
                 }
             }
         }
@@ -97,7 +103,11 @@ pub(crate) fn trace(
             }
             if x1 - x0 < THIN_PX || y1 - y0 < THIN_PX {
                 for sy in y0..=y1 {
-                    for r in refine.get_mut(sy * w + x0..=sy * w + x1).into_iter().flatten() {
+                    for r in refine
+                        .get_mut(sy * w + x0..=sy * w + x1)
+                        .into_iter()
+                        .flatten()
+                    {
                         *r = true;
                     }
                 }
@@ -110,7 +120,13 @@ pub(crate) fn trace(
         .map(|sx| {
             let d = rays.dir(sx, h / 2);
             let n = (d[0] * d[0] + d[1] * d[1]).sqrt();
-            if n > 1e-6 { scene.buildings().skyline([o[0], o[1]], [d[0] / n, d[1] / n], o[2]) } else { Skyline::default() }
+            if n > 1e-6 {
+                scene
+                    .buildings()
+                    .skyline([o[0], o[1]], [d[0] / n, d[1] / n], o[2])
+            } else {
+                Skyline::default()
+            }
         })
         .collect();
 
@@ -119,8 +135,21 @@ pub(crate) fn trace(
     for sy in 0..h {
         for sx in 0..w {
             let i = sy * w + sx;
-            let hit = cast(scene, o, rays.dir(sx, sy), (depth[i], hit_id[i]), &uprights, &skylines[sx], focal_px, lighting, refining);
-            if let Some(c) = colour.as_deref_mut().and_then(|c| c.get_mut(i * 3..i * 3 + 3)) {
+            let hit = cast(
+                scene,
+                o,
+                rays.dir(sx, sy),
+                (depth[i], hit_id[i]),
+                &uprights,
+                &skylines[sx],
+                focal_px,
+                lighting,
+                refining,
+            );
+            if let Some(c) = colour
+                .as_deref_mut()
+                .and_then(|c| c.get_mut(i * 3..i * 3 + 3))
+            {
                 c.copy_from_slice(&hit.colour);
             }
             if let Some(c) = class.as_deref_mut().and_then(|c| c.get_mut(i)) {
@@ -134,7 +163,9 @@ pub(crate) fn trace(
             }
         }
     }
-    let (Some(lighting), Some(colour)) = (lighting, colour) else { return };
+    let (Some(lighting), Some(colour)) = (lighting, colour) else {
+        return;
+    };
     if !refining {
         return;
     }
@@ -147,13 +178,21 @@ pub(crate) fn trace(
             let i = sy * w + sx;
             let edge = refine[i] || {
                 let key = keys[i];
-                let (x0, x1, y0, y1) = (sx.saturating_sub(1), (sx + 1).min(w - 1), sy.saturating_sub(1), (sy + 1).min(h - 1));
+                let (x0, x1, y0, y1) = (
+                    sx.saturating_sub(1),
+                    (sx + 1).min(w - 1),
+                    sy.saturating_sub(1),
+                    (sy + 1).min(h - 1),
+                );
                 (y0..=y1).any(|y| keys[y * w + x0..=y * w + x1].iter().any(|&k2| k2 != key))
             };
             if !edge {
                 continue;
             }
-            let tile = tiles.get((sy / TILE_PX) * tw + sx / TILE_PX).map(Vec::as_slice).unwrap_or(&[]);
+            let tile = tiles
+                .get((sy / TILE_PX) * tw + sx / TILE_PX)
+                .map(Vec::as_slice)
+                .unwrap_or(&[]);
             let mut sum = [0.0f32; 3];
             for j in 0..k {
                 for i2 in 0..k {
@@ -168,14 +207,28 @@ pub(crate) fn trace(
                     let d = rays.dir_at(u, v);
                     let mut best = (f32::INFINITY, u32::MAX);
                     for &id in tile {
-                        if let Some(t) = uprights.get(id as usize).and_then(|up| up.intersect(o, d)) {
-                            if t < best.0 {
-                                best = (t, id);
-                            }
+                        if let Some(t) = uprights.get(id as usize).and_then(|up| up.intersect(o, d))
+                            && t < best.0
+                        {
+                            best = (t, id);
                         }
                     }
-                    let hit = cast(scene, o, d, best, &uprights, &skylines[sx], focal_px, Some(lighting), false);
-                    sum = [sum[0] + hit.colour[0], sum[1] + hit.colour[1], sum[2] + hit.colour[2]];
+                    let hit = cast(
+                        scene,
+                        o,
+                        d,
+                        best,
+                        &uprights,
+                        &skylines[sx],
+                        focal_px,
+                        Some(lighting),
+                        false,
+                    );
+                    sum = [
+                        sum[0] + hit.colour[0],
+                        sum[1] + hit.colour[1],
+                        sum[2] + hit.colour[2],
+                    ];
                 }
             }
             if let Some(c) = colour.get_mut(i * 3..i * 3 + 3) {
@@ -201,7 +254,11 @@ fn cast(
     want_near: bool,
 ) -> Hit {
     let (t_up, up_id) = up;
-    let t_ground = if d[2] < 0.0 && o[2] > 0.0 { -o[2] / d[2] } else { f32::INFINITY };
+    let t_ground = if d[2] < 0.0 && o[2] > 0.0 {
+        -o[2] / d[2]
+    } else {
+        f32::INFINITY
+    };
     let mut t = t_up.min(t_ground);
     let mut facade = None;
     for b in skyline.blocks() {
@@ -218,14 +275,29 @@ fn cast(
     let dist = t * norm;
     if let Some((f, axis)) = facade {
         let incidence = (d[axis as usize & 1].abs() / norm).max(0.2);
-        let colour = lighting.map(|l| l.fogged(l.facade(f, axis, p, o, dist / (focal_px * incidence)), dist)).unwrap_or_default();
-        return Hit { colour, class: PixelClass::Building, key: key(PixelClass::Building, f.style), near_paint: false };
+        let colour = lighting
+            .map(|l| l.fogged(l.facade(f, axis, p, o, dist / (focal_px * incidence)), dist))
+            .unwrap_or_default();
+        return Hit {
+            colour,
+            class: PixelClass::Building,
+            key: key(PixelClass::Building, f.style),
+            near_paint: false,
+        };
     }
-    if t_up <= t_ground && t_up.is_finite() {
-        if let Some(v) = uprights.get(up_id as usize) {
-            let colour = lighting.map(|l| l.fogged(l.upright(v, p, o, dist / focal_px), dist)).unwrap_or_default();
-            return Hit { colour, class: v.class, key: key(v.class, up_id), near_paint: false };
-        }
+    if t_up <= t_ground
+        && t_up.is_finite()
+        && let Some(v) = uprights.get(up_id as usize)
+    {
+        let colour = lighting
+            .map(|l| l.fogged(l.upright(v, p, o, dist / focal_px), dist))
+            .unwrap_or_default();
+        return Hit {
+            colour,
+            class: v.class,
+            key: key(v.class, up_id),
+            near_paint: false,
+        };
     }
     if t_ground.is_finite() {
         let q = [p[0], p[1]];
@@ -234,16 +306,39 @@ fn cast(
         // grazing angle); shading fades texture by their geometric mean.
         let across = dist / focal_px;
         let along = across / grazing;
-        let (hit, near_paint) = scene.ground_near(q, if want_near { 0.5 * along.max(across) } else { 0.0 });
+        let (hit, near_paint) = scene.ground_near(
+            q,
+            if want_near {
+                0.5 * along.max(across)
+            } else {
+                0.0
+            },
+        );
         let colour = match lighting {
             Some(l) => l.fogged(l.ground(scene, &hit, q, across / grazing.sqrt()), dist),
             None => [0.0; 3],
         };
-        let id = if hit.paint_index != crate::scene::NO_PAINT { hit.paint_index } else { hit.surface as u32 };
-        return Hit { colour, class: PixelClass::from(hit.class), key: key(PixelClass::from(hit.class), id), near_paint };
+        let id = if hit.paint_index != crate::scene::NO_PAINT {
+            hit.paint_index
+        } else {
+            hit.surface as u32
+        };
+        return Hit {
+            colour,
+            class: PixelClass::from(hit.class),
+            key: key(PixelClass::from(hit.class), id),
+            near_paint,
+        };
     }
-    let colour = lighting.map(|l| l.sky([d[0] / norm, d[1] / norm, d[2] / norm])).unwrap_or_default();
-    Hit { colour, class: PixelClass::Sky, key: key(PixelClass::Sky, 0), near_paint: false }
+    let colour = lighting
+        .map(|l| l.sky([d[0] / norm, d[1] / norm, d[2] / norm]))
+        .unwrap_or_default();
+    Hit {
+        colour,
+        class: PixelClass::Sky,
+        key: key(PixelClass::Sky, 0),
+        near_paint: false,
+    }
 }
 
 #[inline(always)]

@@ -37,7 +37,11 @@ pub(crate) struct PlacedVehicle {
 }
 
 /// Places `look.vehicles` vehicles (fewer if the road near the ego has no room).
-pub(crate) fn place(scene: &Scene, look: &Look, world_from_vehicle: &Isometry2<f64>) -> Vec<PlacedVehicle> {
+pub(crate) fn place(
+    scene: &Scene,
+    look: &Look,
+    world_from_vehicle: &Isometry2<f64>,
+) -> Vec<PlacedVehicle> {
     let mut out = Vec::new();
     if look.vehicles == 0 {
         return out;
@@ -45,13 +49,20 @@ pub(crate) fn place(scene: &Scene, look: &Look, world_from_vehicle: &Isometry2<f
     let origin = scene.origin();
     let yaw = world_from_vehicle.rotation.angle();
     let ego = [
-        (world_from_vehicle.translation.x + yaw.cos() * EGO_CENTRE_AHEAD_M as f64 - origin[0]) as f32,
-        (world_from_vehicle.translation.y + yaw.sin() * EGO_CENTRE_AHEAD_M as f64 - origin[1]) as f32,
+        (world_from_vehicle.translation.x + yaw.cos() * EGO_CENTRE_AHEAD_M as f64 - origin[0])
+            as f32,
+        (world_from_vehicle.translation.y + yaw.sin() * EGO_CENTRE_AHEAD_M as f64 - origin[1])
+            as f32,
     ];
     let near: Vec<_> = scene
         .lanes()
         .iter()
-        .filter(|l| l.min[0] < ego[0] + MAX_RANGE_M && l.max[0] > ego[0] - MAX_RANGE_M && l.min[1] < ego[1] + MAX_RANGE_M && l.max[1] > ego[1] - MAX_RANGE_M)
+        .filter(|l| {
+            l.min[0] < ego[0] + MAX_RANGE_M
+                && l.max[0] > ego[0] - MAX_RANGE_M
+                && l.min[1] < ego[1] + MAX_RANGE_M
+                && l.max[1] > ego[1] - MAX_RANGE_M
+        })
         .collect();
     if near.is_empty() {
         return out;
@@ -69,14 +80,29 @@ pub(crate) fn place(scene: &Scene, look: &Look, world_from_vehicle: &Isometry2<f
             let d = dist(a, b).max(1e-3);
             let u = [(b[0] - a[0]) / d, (b[1] - a[1]) / d];
             let r = dist(c, ego);
-            if !(MIN_RANGE_M..=MAX_RANGE_M).contains(&r) || out.iter().any(|v: &PlacedVehicle| centre(&v.body).is_some_and(|q| dist(q, c) < MIN_SPACING_M)) {
+            if !(MIN_RANGE_M..=MAX_RANGE_M).contains(&r)
+                || out.iter().any(|v: &PlacedVehicle| {
+                    centre(&v.body).is_some_and(|q| dist(q, c) < MIN_SPACING_M)
+                })
+            {
                 continue;
             }
             let half = [rng.random_range(1.9..2.5), rng.random_range(0.85..0.98)];
             let height = rng.random_range(1.4..1.9);
             let colour = rng.random_range(0..PALETTE.len()) as u32;
             out.push(PlacedVehicle {
-                body: Vertical { shape: Shape::Box { c, u, half, z0: 0.0, z1: height }, class: PixelClass::Vehicle, material: Material::VehicleBody, index: colour },
+                body: Vertical {
+                    shape: Shape::Box {
+                        c,
+                        u,
+                        half,
+                        z0: 0.0,
+                        z1: height,
+                    },
+                    class: PixelClass::Vehicle,
+                    material: Material::VehicleBody,
+                    index: colour,
+                },
             });
             break;
         }
@@ -110,9 +136,15 @@ mod tests {
         for (va, vb) in a.iter().zip(&b) {
             let (ca, cb) = (centre(&va.body).unwrap(), centre(&vb.body).unwrap());
             assert_eq!(ca, cb);
-            let map = [ca[0] as f64 + scene.origin()[0], ca[1] as f64 + scene.origin()[1]];
+            let map = [
+                ca[0] as f64 + scene.origin()[0],
+                ca[1] as f64 + scene.origin()[1],
+            ];
             assert!(map[1].abs() < 3.5, "on the road: {map:?}");
-            assert!(((map[0] - 31.4).powi(2) + (map[1] + 1.75).powi(2)).sqrt() >= MIN_RANGE_M as f64 - 1e-3);
+            assert!(
+                ((map[0] - 31.4).powi(2) + (map[1] + 1.75).powi(2)).sqrt()
+                    >= MIN_RANGE_M as f64 - 1e-3
+            );
         }
         look.vehicles = 0;
         assert!(place(&scene, &look, &pose).is_empty());

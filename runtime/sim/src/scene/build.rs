@@ -12,12 +12,16 @@
 //!
 //! Crosswalk lanelets are paved like roads; walkways are sidewalk.
 
-use bevloc_map::{BoundaryKind, DashPhase, ElementClass, HdMap, LaneletKind, MapElement, Shape as MapShape};
+use bevloc_map::{
+    BoundaryKind, DashPhase, ElementClass, HdMap, LaneletKind, MapElement, Shape as MapShape,
+};
 use nalgebra::Point2;
 
 use super::GroundClass;
 use super::PixelClass;
-use super::ground::{GroundItem, ItemKind, JOIN_END, JOIN_START, V2, ZEBRA_PERIOD_M, ZEBRA_STRIPE_M, ZebraFrame};
+use super::ground::{
+    GroundItem, ItemKind, JOIN_END, JOIN_START, V2, ZEBRA_PERIOD_M, ZEBRA_STRIPE_M, ZebraFrame,
+};
 use super::vertical::{Material, Shape, Vertical};
 
 /// Synthetic pattern of dashed lines whose dashes the map does not place (3 m dash, 6 m gap).
@@ -72,7 +76,12 @@ pub(crate) fn item_key(item: &GroundItem) -> u32 {
 /// Builds the primitives of `map` in the frame shifted by `origin`.
 pub(crate) fn build(map: &HdMap, origin: [f64; 2]) -> Parts {
     let to = |p: &Point2<f64>| -> V2 { [(p.x - origin[0]) as f32, (p.y - origin[1]) as f32] };
-    let mut parts = Parts { ground: Vec::new(), zebras: Vec::new(), verticals: Vec::new(), lanes: Vec::new() };
+    let mut parts = Parts {
+        ground: Vec::new(),
+        zebras: Vec::new(),
+        verticals: Vec::new(),
+        lanes: Vec::new(),
+    };
 
     let stripe_centroids: Vec<Point2<f64>> = map
         .elements
@@ -97,15 +106,23 @@ pub(crate) fn build(map: &HdMap, origin: [f64; 2]) -> Parts {
         let ring = clean_ring(&ring);
         // Crosswalks cross the road: paved like it.
         let (kind, class) = match lanelet.kind {
-            LaneletKind::Road | LaneletKind::Crosswalk => (ItemKind::RoadTriangle, GroundClass::Road),
+            LaneletKind::Road | LaneletKind::Crosswalk => {
+                (ItemKind::RoadTriangle, GroundClass::Road)
+            }
             LaneletKind::Walkway => (ItemKind::WalkTriangle, GroundClass::Sidewalk),
         };
         for t in triangulate(&ring) {
-            parts.ground.extend(GroundItem::triangle(kind, class, 0, t.map(|p| to(&p))));
+            parts
+                .ground
+                .extend(GroundItem::triangle(kind, class, 0, t.map(|p| to(&p))));
         }
         let centre = centre_points(&left, &right);
         if ring.len() >= 3 {
-            let shape = LaneletShape { centroid: centroid(&ring), ring, centre };
+            let shape = LaneletShape {
+                centroid: centroid(&ring),
+                ring,
+                centre,
+            };
             match lanelet.kind {
                 LaneletKind::Road => roads.push(shape),
                 LaneletKind::Crosswalk => walks.push(shape),
@@ -117,7 +134,17 @@ pub(crate) fn build(map: &HdMap, origin: [f64; 2]) -> Parts {
             // Sidewalk next to the road wherever it is not road itself (inner bounds are
             // covered by the road's triangles, which are tested first).
             for bound in [&left, &right] {
-                add_run(&mut parts.ground, ItemKind::SidewalkSegment, GroundClass::Sidewalk, 0, bound, SIDEWALK_WIDTH_M, false, &to, None);
+                add_run(
+                    &mut parts.ground,
+                    ItemKind::SidewalkSegment,
+                    GroundClass::Sidewalk,
+                    0,
+                    bound,
+                    SIDEWALK_WIDTH_M,
+                    false,
+                    &to,
+                    None,
+                );
             }
         }
     }
@@ -129,18 +156,35 @@ pub(crate) fn build(map: &HdMap, origin: [f64; 2]) -> Parts {
             ElementClass::StopLine => {
                 let hw = width_or(e.width_m, 0.1, 1.0, 0.3) * 0.5;
                 for p in &e.parts {
-                    add_run(&mut parts.ground, ItemKind::PaintSegment, GroundClass::StopLine, index, &clean(p), hw, e.ends_are_real, &to, None);
+                    add_run(
+                        &mut parts.ground,
+                        ItemKind::PaintSegment,
+                        GroundClass::StopLine,
+                        index,
+                        &clean(p),
+                        hw,
+                        e.ends_are_real,
+                        &to,
+                        None,
+                    );
                 }
             }
             ElementClass::Crossing => match e.shape {
                 MapShape::Polygon => {
-                    let Some(ring) = e.parts.first().map(|r| clean_ring(r)) else { continue };
+                    let Some(ring) = e.parts.first().map(|r| clean_ring(r)) else {
+                        continue;
+                    };
                     if ring.len() < 3 {
                         continue;
                     }
                     if is_stripe(&ring) {
                         for t in triangulate(&ring) {
-                            parts.ground.extend(GroundItem::triangle(ItemKind::PaintTriangle, GroundClass::Crossing, index, t.map(|p| to(&p))));
+                            parts.ground.extend(GroundItem::triangle(
+                                ItemKind::PaintTriangle,
+                                GroundClass::Crossing,
+                                index,
+                                t.map(|p| to(&p)),
+                            ));
                         }
                     } else {
                         let walk = walking_direction(&ring, &walks, &roads);
@@ -150,7 +194,17 @@ pub(crate) fn build(map: &HdMap, origin: [f64; 2]) -> Parts {
                 _ => {
                     let hw = width_or(e.width_m, 0.05, 1.0, 0.15) * 0.5;
                     for p in &e.parts {
-                        add_run(&mut parts.ground, ItemKind::PaintSegment, GroundClass::Crossing, index, &clean(p), hw, e.ends_are_real, &to, None);
+                        add_run(
+                            &mut parts.ground,
+                            ItemKind::PaintSegment,
+                            GroundClass::Crossing,
+                            index,
+                            &clean(p),
+                            hw,
+                            e.ends_are_real,
+                            &to,
+                            None,
+                        );
                     }
                 }
             },
@@ -170,7 +224,17 @@ fn add_divider(parts: &mut Parts, e: &MapElement, index: u32, to: &impl Fn(&Poin
     // Mapped dashes: each part is one dash, painted exactly between its real ends.
     let real_ends = e.ends_are_real || e.dash == DashPhase::Mapped;
     for p in &e.parts {
-        add_run(&mut parts.ground, ItemKind::PaintSegment, GroundClass::LaneMarking, index, &clean(p), hw, real_ends, to, dashes);
+        add_run(
+            &mut parts.ground,
+            ItemKind::PaintSegment,
+            GroundClass::LaneMarking,
+            index,
+            &clean(p),
+            hw,
+            real_ends,
+            to,
+            dashes,
+        );
     }
 }
 
@@ -181,8 +245,28 @@ fn add_boundary(parts: &mut Parts, e: &MapElement, index: u32, to: &impl Fn(&Poi
             let hw = width_or(e.width_m, 0.1, 1.0, 0.2) * 0.5;
             for p in &e.parts {
                 let pts = clean(p);
-                add_run(&mut parts.ground, ItemKind::CurbSegment, GroundClass::Curb, index, &pts, hw, false, to, None);
-                add_run(&mut parts.ground, ItemKind::SidewalkSegment, GroundClass::Sidewalk, index, &pts, SIDEWALK_WIDTH_M, false, to, None);
+                add_run(
+                    &mut parts.ground,
+                    ItemKind::CurbSegment,
+                    GroundClass::Curb,
+                    index,
+                    &pts,
+                    hw,
+                    false,
+                    to,
+                    None,
+                );
+                add_run(
+                    &mut parts.ground,
+                    ItemKind::SidewalkSegment,
+                    GroundClass::Sidewalk,
+                    index,
+                    &pts,
+                    SIDEWALK_WIDTH_M,
+                    false,
+                    to,
+                    None,
+                );
             }
         }
         BoundaryKind::RoadBorder => {}
@@ -203,7 +287,17 @@ fn add_boundary(parts: &mut Parts, e: &MapElement, index: u32, to: &impl Fn(&Poi
                         let (f0, f1) = (k as f32 / n as f32, (k + 1) as f32 / n as f32);
                         let pa = [a[0] + (b[0] - a[0]) * f0, a[1] + (b[1] - a[1]) * f0];
                         let pb = [a[0] + (b[0] - a[0]) * f1, a[1] + (b[1] - a[1]) * f1];
-                        parts.verticals.push(Vertical { shape: Shape::Panel { a: pa, b: pb, z0: 0.0, z1: h }, class: PixelClass::Barrier, material, index });
+                        parts.verticals.push(Vertical {
+                            shape: Shape::Panel {
+                                a: pa,
+                                b: pb,
+                                z0: 0.0,
+                                z1: h,
+                            },
+                            class: PixelClass::Barrier,
+                            material,
+                            index,
+                        });
                     }
                 }
             }
@@ -219,22 +313,64 @@ fn add_pole(parts: &mut Parts, e: &MapElement, index: u32, to: &impl Fn(&Point2<
     let c = to(&centroid_of_points(&pts));
     let h = width_or(e.height_m, 1.0, 15.0, 3.5);
     let light = e.width_m.is_finite() && e.width_m >= LIGHT_POLE_MIN_WIDTH_M;
-    let r = if light { POLE_RADIUS_M } else { 0.6 * POLE_RADIUS_M };
-    parts.verticals.push(Vertical { shape: Shape::Cylinder { c, r, z0: 0.0, z1: h }, class: PixelClass::Pole, material: Material::PoleMetal, index });
+    let r = if light {
+        POLE_RADIUS_M
+    } else {
+        0.6 * POLE_RADIUS_M
+    };
+    parts.verticals.push(Vertical {
+        shape: Shape::Cylinder {
+            c,
+            r,
+            z0: 0.0,
+            z1: h,
+        },
+        class: PixelClass::Pole,
+        material: Material::PoleMetal,
+        index,
+    });
     let angle = (hash64(e.id as u64 ^ 0x51) % 6283) as f32 / 1000.0;
     let u = [angle.cos(), angle.sin()];
     // The housing or plate hangs from the top: the loader's height is the landmark's top.
     let head = if light {
-        Vertical { shape: Shape::Box { c, u, half: [0.2, 0.2], z0: (h - 0.9).max(0.0), z1: h }, class: PixelClass::Pole, material: Material::LightHead, index }
+        Vertical {
+            shape: Shape::Box {
+                c,
+                u,
+                half: [0.2, 0.2],
+                z0: (h - 0.9).max(0.0),
+                z1: h,
+            },
+            class: PixelClass::Pole,
+            material: Material::LightHead,
+            index,
+        }
     } else {
-        Vertical { shape: Shape::Box { c, u, half: [0.04, 0.35], z0: (h - 0.6).max(0.0), z1: h }, class: PixelClass::Pole, material: Material::SignPlate, index }
+        Vertical {
+            shape: Shape::Box {
+                c,
+                u,
+                half: [0.04, 0.35],
+                z0: (h - 0.6).max(0.0),
+                z1: h,
+            },
+            class: PixelClass::Pole,
+            material: Material::SignPlate,
+            index,
+        }
     };
     parts.verticals.push(head);
 }
 
 /// Adds one zebra region: its triangles, and its stripe frame unless the map already holds
 /// explicit stripes inside it (then the region only marks where stripes are not synthesised).
-fn add_zebra(parts: &mut Parts, ring: &[Point2<f64>], walk: nalgebra::Vector2<f64>, stripes: &[Point2<f64>], to: &impl Fn(&Point2<f64>) -> V2) {
+fn add_zebra(
+    parts: &mut Parts,
+    ring: &[Point2<f64>],
+    walk: nalgebra::Vector2<f64>,
+    stripes: &[Point2<f64>],
+    to: &impl Fn(&Point2<f64>) -> V2,
+) {
     if ring.len() < 3 || !(walk.norm() > 1e-6) || stripes.iter().any(|c| ring_contains(ring, c)) {
         return;
     }
@@ -254,11 +390,21 @@ fn add_zebra(parts: &mut Parts, ring: &[Point2<f64>], walk: nalgebra::Vector2<f6
     let count = ((length - stripe) / period).floor() + 1.0;
     let span = (count - 1.0) * period + stripe;
     let s_start = s_min + (length - span) * 0.5;
-    let zebra = ZebraFrame { origin: to(&origin), walk_dir: [w.x as f32, w.y as f32], s_start: s_start as f32, s_end: (s_start + span) as f32 };
+    let zebra = ZebraFrame {
+        origin: to(&origin),
+        walk_dir: [w.x as f32, w.y as f32],
+        s_start: s_start as f32,
+        s_end: (s_start + span) as f32,
+    };
     let zi = parts.zebras.len() as u32;
     parts.zebras.push(zebra);
     for t in triangulate(ring) {
-        parts.ground.extend(GroundItem::triangle(ItemKind::ZebraTriangle, GroundClass::Crossing, zi, t.map(|p| to(&p))));
+        parts.ground.extend(GroundItem::triangle(
+            ItemKind::ZebraTriangle,
+            GroundClass::Crossing,
+            zi,
+            t.map(|p| to(&p)),
+        ));
     }
 }
 
@@ -310,7 +456,11 @@ fn centre_points(left: &[Point2<f64>], right: &[Point2<f64>]) -> Vec<Point2<f64>
 }
 
 /// [`centre_points`] in the scene frame, with bounds; `None` for stubs shorter than 0.5 m.
-fn centre_line(left: &[Point2<f64>], right: &[Point2<f64>], to: &impl Fn(&Point2<f64>) -> V2) -> Option<RoadLane> {
+fn centre_line(
+    left: &[Point2<f64>],
+    right: &[Point2<f64>],
+    to: &impl Fn(&Point2<f64>) -> V2,
+) -> Option<RoadLane> {
     let ll = polyline_length(left);
     let points: Vec<V2> = centre_points(left, right).iter().map(to).collect();
     let mut min = [f32::INFINITY; 2];
@@ -333,21 +483,33 @@ struct LaneletShape {
 
 /// The direction people walk over a crossing area: along the crosswalk lanelet that overlaps
 /// it; else across the road lanelet under its centre; else along its longest extent.
-fn walking_direction(ring: &[Point2<f64>], walks: &[LaneletShape], roads: &[LaneletShape]) -> nalgebra::Vector2<f64> {
+fn walking_direction(
+    ring: &[Point2<f64>],
+    walks: &[LaneletShape],
+    roads: &[LaneletShape],
+) -> nalgebra::Vector2<f64> {
     let c = centroid(ring);
     let direction = |l: &LaneletShape, at: &Point2<f64>| {
         let seg = l
             .centre
             .windows(2)
-            .min_by(|a, b| distance_to_segment(at, a[0], a[1]).total_cmp(&distance_to_segment(at, b[0], b[1])))
+            .min_by(|a, b| {
+                distance_to_segment(at, a[0], a[1]).total_cmp(&distance_to_segment(at, b[0], b[1]))
+            })
             .map(|w| w[1] - w[0]);
         seg.filter(|d| d.norm() > 1e-6)
     };
-    let walk = walks.iter().find(|l| ring_contains(&l.ring, &c) || ring_contains(ring, &l.centroid));
+    let walk = walks
+        .iter()
+        .find(|l| ring_contains(&l.ring, &c) || ring_contains(ring, &l.centroid));
     if let Some(d) = walk.and_then(|l| direction(l, &c)) {
         return d;
     }
-    if let Some(d) = roads.iter().find(|l| ring_contains(&l.ring, &c)).and_then(|l| direction(l, &c)) {
+    if let Some(d) = roads
+        .iter()
+        .find(|l| ring_contains(&l.ring, &c))
+        .and_then(|l| direction(l, &c))
+    {
         return nalgebra::Vector2::new(-d.y, d.x);
     }
     long_axis(ring)
@@ -355,7 +517,11 @@ fn walking_direction(ring: &[Point2<f64>], walks: &[LaneletShape], roads: &[Lane
 
 fn distance_to_segment(p: &Point2<f64>, a: Point2<f64>, b: Point2<f64>) -> f64 {
     let ab = b - a;
-    let t = if ab.norm_squared() > 0.0 { ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if ab.norm_squared() > 0.0 {
+        ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     (a + ab * t - p).norm()
 }
 
@@ -365,7 +531,9 @@ pub(crate) fn triangulate(ring: &[Point2<f64>]) -> Vec<[Point2<f64>; 3]> {
         return Vec::new();
     }
     let flat: Vec<f64> = ring.iter().flat_map(|p| [p.x, p.y]).collect();
-    let Ok(idx) = earcutr::earcut(&flat, &[], 2) else { return Vec::new() };
+    let Ok(idx) = earcutr::earcut(&flat, &[], 2) else {
+        return Vec::new();
+    };
     idx.chunks_exact(3)
         .filter_map(|t| Some([*ring.get(t[0])?, *ring.get(t[1])?, *ring.get(t[2])?]))
         .collect()
@@ -440,7 +608,9 @@ fn centroid(ring: &[Point2<f64>]) -> Point2<f64> {
 
 fn centroid_of_points(points: &[Point2<f64>]) -> Point2<f64> {
     let n = points.len().max(1) as f64;
-    let s = points.iter().fold(nalgebra::Vector2::zeros(), |acc, p| acc + p.coords);
+    let s = points
+        .iter()
+        .fold(nalgebra::Vector2::zeros(), |acc, p| acc + p.coords);
     Point2::from(s / n)
 }
 
@@ -482,7 +652,11 @@ fn point_at(p: &[Point2<f64>], s: f64) -> Point2<f64> {
 
 /// `value` if finite and inside `[lo, hi]`, else `default` (maps leave widths unset or odd).
 fn width_or(value: f64, lo: f64, hi: f64, default: f64) -> f32 {
-    if value.is_finite() && value >= lo && value <= hi { value as f32 } else { default as f32 }
+    if value.is_finite() && value >= lo && value <= hi {
+        value as f32
+    } else {
+        default as f32
+    }
 }
 
 /// SplitMix64 finaliser: a well-mixed hash of an id, for per-element choices.
@@ -503,9 +677,18 @@ mod tests {
 
     #[test]
     fn triangulation_covers_a_concave_ring() {
-        let ring = vec![p(0.0, 0.0), p(4.0, 0.0), p(4.0, 4.0), p(2.0, 1.0), p(0.0, 4.0)];
+        let ring = vec![
+            p(0.0, 0.0),
+            p(4.0, 0.0),
+            p(4.0, 4.0),
+            p(2.0, 1.0),
+            p(0.0, 4.0),
+        ];
         let tris = triangulate(&ring);
-        let area: f64 = tris.iter().map(|t| 0.5 * ((t[1] - t[0]).perp(&(t[2] - t[0]))).abs()).sum();
+        let area: f64 = tris
+            .iter()
+            .map(|t| 0.5 * ((t[1] - t[0]).perp(&(t[2] - t[0]))).abs())
+            .sum();
         // Shoelace area of the ring: 16 - 6 = 10.
         assert!((area - 10.0).abs() < 1e-9, "area {area}");
         assert!(triangulate(&ring[..2]).is_empty());
@@ -524,7 +707,13 @@ mod tests {
 
     #[test]
     fn clean_drops_duplicates_and_non_finite_points() {
-        let pts = vec![p(0.0, 0.0), p(0.0, 0.0), p(f64::NAN, 1.0), p(1.0, 0.0), p(0.0, 0.0)];
+        let pts = vec![
+            p(0.0, 0.0),
+            p(0.0, 0.0),
+            p(f64::NAN, 1.0),
+            p(1.0, 0.0),
+            p(0.0, 0.0),
+        ];
         assert_eq!(clean(&pts).len(), 3);
         assert_eq!(clean_ring(&pts).len(), 2);
     }

@@ -21,8 +21,10 @@ const EMPTY_LOT_SHARE: u64 = 15;
 /// Height range of the blocks.
 const MIN_HEIGHT_M: f32 = 6.0;
 const MAX_HEIGHT_M: f32 = 30.0;
-/// Most facades kept per column: the first one hit, then each that rises above all before.
-pub(crate) const MAX_FACADES: usize = 4;
+/// Most blocks kept per column: the first two met (a ray beside the first one's corner, off the
+/// column's middle ray, sees the second), then each that rises above all before.
+pub(crate) const MAX_FACADES: usize = 6;
+const ALWAYS_KEPT: usize = 2;
 /// Facades further than this are not looked for.
 pub(crate) const MAX_RANGE_M: f32 = 240.0;
 
@@ -51,10 +53,16 @@ impl Skyline {
 
 impl BuildingGrid {
     /// Places blocks around the primitives of a scene whose ground is indexed by `ground`.
-    pub fn place(ground: &Grid<GroundItem>, verticals: &[Vertical], bounds: (V2, V2)) -> BuildingGrid {
+    pub fn place(
+        ground: &Grid<GroundItem>,
+        verticals: &[Vertical],
+        bounds: (V2, V2),
+    ) -> BuildingGrid {
         let gs = ground.spec;
         // Occupancy of the ground cells: anything on the ground, or an upright primitive.
-        let mut occupied: Vec<bool> = (0..gs.cell_count()).map(|c| !ground.items_in(c).is_empty()).collect();
+        let mut occupied: Vec<bool> = (0..gs.cell_count())
+            .map(|c| !ground.items_in(c).is_empty())
+            .collect();
         for v in verticals {
             let (min, max) = v.bounds();
             if let Some((lo, hi)) = gs.cell_range([min[0], min[1]], [max[0], max[1]]) {
@@ -78,19 +86,34 @@ impl BuildingGrid {
                 let inset = |k: u32| 1.0 + ((h >> (8 * k)) & 0xFF) as f32 / 255.0 * 2.5;
                 let min = [r[0] + inset(1), r[1] + inset(2)];
                 let max = [r[2] - inset(3), r[3] - inset(4)];
-                let free = match gs.cell_range([min[0] - CLEARANCE_M, min[1] - CLEARANCE_M], [max[0] + CLEARANCE_M, max[1] + CLEARANCE_M]) {
+                let free = match gs.cell_range(
+                    [min[0] - CLEARANCE_M, min[1] - CLEARANCE_M],
+                    [max[0] + CLEARANCE_M, max[1] + CLEARANCE_M],
+                ) {
                     None => true,
-                    Some((lo, hi)) => (lo[1]..=hi[1]).all(|y| (lo[0]..=hi[0]).all(|x| !occupied[y as usize * gs.nx as usize + x as usize])),
+                    Some((lo, hi)) => (lo[1]..=hi[1]).all(|y| {
+                        (lo[0]..=hi[0]).all(|x| !occupied[y as usize * gs.nx as usize + x as usize])
+                    }),
                 };
                 if !free {
                     continue;
                 }
-                let height_m = MIN_HEIGHT_M + ((h >> 40) & 0xFFFF) as f32 / 65535.0 * (MAX_HEIGHT_M - MIN_HEIGHT_M);
+                let height_m = MIN_HEIGHT_M
+                    + ((h >> 40) & 0xFFFF) as f32 / 65535.0 * (MAX_HEIGHT_M - MIN_HEIGHT_M);
                 cells[iy as usize * spec.nx as usize + ix as usize] = buildings.len() as u32;
-                buildings.push(Building { min, max, height_m, style: (h >> 16) as u32 });
+                buildings.push(Building {
+                    min,
+                    max,
+                    height_m,
+                    style: (h >> 16) as u32,
+                });
             }
         }
-        BuildingGrid { spec, cells, buildings }
+        BuildingGrid {
+            spec,
+            cells,
+            buildings,
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -106,8 +129,8 @@ impl BuildingGrid {
     }
 
     /// Walks the cells along the horizontal ray from `o` in unit direction `dir` and keeps
-    /// the facades it meets, nearest first, each one taller in view than all before it
-    /// (lower ones behind are hidden). `eye_z` is the viewer's height.
+    /// the blocks it meets, nearest first: the first two, then each one taller in view than
+    /// all before it (lower ones behind are hidden). `eye_z` is the viewer's height.
     pub fn skyline(&self, o: V2, dir: V2, eye_z: f32) -> Skyline {
         let mut out = Skyline::default();
         let s = &self.spec;
@@ -130,9 +153,18 @@ impl BuildingGrid {
         if t_enter > t_exit {
             return out;
         }
-        let start = [gx + dir[0] * (t_enter + 1e-4), gy + dir[1] * (t_enter + 1e-4)];
-        let mut cell = [(start[0].floor().clamp(0.0, nx - 1.0)) as i64, (start[1].floor().clamp(0.0, ny - 1.0)) as i64];
-        let step = [if dir[0] >= 0.0 { 1i64 } else { -1 }, if dir[1] >= 0.0 { 1i64 } else { -1 }];
+        let start = [
+            gx + dir[0] * (t_enter + 1e-4),
+            gy + dir[1] * (t_enter + 1e-4),
+        ];
+        let mut cell = [
+            (start[0].floor().clamp(0.0, nx - 1.0)) as i64,
+            (start[1].floor().clamp(0.0, ny - 1.0)) as i64,
+        ];
+        let step = [
+            if dir[0] >= 0.0 { 1i64 } else { -1 },
+            if dir[1] >= 0.0 { 1i64 } else { -1 },
+        ];
         let next_t = |c: i64, g: f32, d: f32, st: i64| -> f32 {
             if d.abs() < 1e-9 {
                 f32::INFINITY
@@ -141,21 +173,38 @@ impl BuildingGrid {
                 (boundary - g) / d
             }
         };
-        let mut t_max = [next_t(cell[0], gx, dir[0], step[0]), next_t(cell[1], gy, dir[1], step[1])];
-        let t_delta = [if dir[0].abs() < 1e-9 { f32::INFINITY } else { 1.0 / dir[0].abs() }, if dir[1].abs() < 1e-9 { f32::INFINITY } else { 1.0 / dir[1].abs() }];
+        let mut t_max = [
+            next_t(cell[0], gx, dir[0], step[0]),
+            next_t(cell[1], gy, dir[1], step[1]),
+        ];
+        let t_delta = [
+            if dir[0].abs() < 1e-9 {
+                f32::INFINITY
+            } else {
+                1.0 / dir[0].abs()
+            },
+            if dir[1].abs() < 1e-9 {
+                f32::INFINITY
+            } else {
+                1.0 / dir[1].abs()
+            },
+        ];
         let mut best_slope = f32::NEG_INFINITY;
         loop {
             let ci = cell[1] as usize * s.nx as usize + cell[0] as usize;
-            if let Some(b) = self.cells.get(ci).and_then(|&i| self.buildings.get(i as usize)) {
-                if let Some(t) = entry(b, o, dir) {
-                    let slope = (b.height_m - eye_z) / t.max(1e-3);
-                    if slope > best_slope {
-                        best_slope = slope;
-                        out.blocks[out.len] = *b;
-                        out.len += 1;
-                        if out.len == MAX_FACADES {
-                            return out;
-                        }
+            if let Some(b) = self
+                .cells
+                .get(ci)
+                .and_then(|&i| self.buildings.get(i as usize))
+                && let Some(t) = entry(b, o, dir)
+            {
+                let slope = (b.height_m - eye_z) / t.max(1e-3);
+                if slope > best_slope || out.len < ALWAYS_KEPT {
+                    best_slope = best_slope.max(slope);
+                    out.blocks[out.len] = *b;
+                    out.len += 1;
+                    if out.len == MAX_FACADES {
+                        return out;
                     }
                 }
             }
@@ -211,7 +260,14 @@ mod tests {
         assert!(f.min[0] > 0.5 && f.min[0] < 40.0, "{f:?}");
         for w in sky.blocks().windows(2) {
             assert!(w[1].min[0] > w[0].min[0], "nearest first");
-            assert!(w[1].height_m > w[0].height_m, "each rises above the ones before");
+        }
+        for (i, b) in sky.blocks().iter().enumerate().skip(2) {
+            assert!(
+                sky.blocks()[..i]
+                    .iter()
+                    .all(|a| (b.height_m - 1.5) / b.min[0] > (a.height_m - 1.5) / a.min[0] - 1e-3),
+                "each after the second rises above the ones before"
+            );
         }
     }
 
@@ -219,8 +275,19 @@ mod tests {
     fn roads_keep_blocks_away() {
         // A road strip along y = 0 across the whole area.
         let spec = GridSpec::covering([-200.0, -5.0], [200.0, 5.0], 8.0, 4.0);
-        let tri = |a: V2, b: V2, c: V2| GroundItem::triangle(super::super::ground::ItemKind::RoadTriangle, super::super::GroundClass::Road, 0, [a, b, c]).unwrap();
-        let items = [tri([-200.0, -5.0], [200.0, -5.0], [200.0, 5.0]), tri([-200.0, -5.0], [200.0, 5.0], [-200.0, 5.0])];
+        let tri = |a: V2, b: V2, c: V2| {
+            GroundItem::triangle(
+                super::super::ground::ItemKind::RoadTriangle,
+                super::super::GroundClass::Road,
+                0,
+                [a, b, c],
+            )
+            .unwrap()
+        };
+        let items = [
+            tri([-200.0, -5.0], [200.0, -5.0], [200.0, 5.0]),
+            tri([-200.0, -5.0], [200.0, 5.0], [-200.0, 5.0]),
+        ];
         let mut entries = Vec::new();
         for it in items {
             for iy in 0..spec.ny {
@@ -235,10 +302,17 @@ mod tests {
         let g = BuildingGrid::place(&ground, &[], ([-200.0, -5.0], [200.0, 5.0]));
         for x in (-190..190).step_by(3) {
             for y in [-6.0, 0.0, 6.0] {
-                assert!(g.at([x as f32, y]).is_none(), "block on the road at {x}, {y}");
+                assert!(
+                    g.at([x as f32, y]).is_none(),
+                    "block on the road at {x}, {y}"
+                );
             }
         }
         let sky = g.skyline([0.0, 0.0], [0.0, 1.0], 1.5);
-        assert!(!sky.blocks().is_empty() && sky.blocks()[0].min[1] >= 7.0, "{:?}", sky.blocks()[0]);
+        assert!(
+            !sky.blocks().is_empty() && sky.blocks()[0].min[1] >= 7.0,
+            "{:?}",
+            sky.blocks()[0]
+        );
     }
 }

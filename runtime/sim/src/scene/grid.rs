@@ -21,12 +21,21 @@ impl GridSpec {
     /// area would need more than [`MAX_CELLS`]).
     pub fn covering(min: [f32; 2], max: [f32; 2], margin_m: f32, cell_m: f32) -> GridSpec {
         let (x0, y0) = (min[0] - margin_m, min[1] - margin_m);
-        let (w, h) = ((max[0] - min[0] + 2.0 * margin_m).max(1.0), (max[1] - min[1] + 2.0 * margin_m).max(1.0));
+        let (w, h) = (
+            (max[0] - min[0] + 2.0 * margin_m).max(1.0),
+            (max[1] - min[1] + 2.0 * margin_m).max(1.0),
+        );
         let mut cell = cell_m;
         while ((w / cell).ceil() as u64) * ((h / cell).ceil() as u64) > MAX_CELLS {
             cell *= 2.0;
         }
-        GridSpec { x0, y0, cell_m: cell, nx: (w / cell).ceil().max(1.0) as u32, ny: (h / cell).ceil().max(1.0) as u32 }
+        GridSpec {
+            x0,
+            y0,
+            cell_m: cell,
+            nx: (w / cell).ceil().max(1.0) as u32,
+            ny: (h / cell).ceil().max(1.0) as u32,
+        }
     }
 
     pub fn cell_count(&self) -> usize {
@@ -60,7 +69,10 @@ impl GridSpec {
             return None;
         }
         let clamp = |v: f32, n: u32| v.max(0.0).min((n - 1) as f32) as u32;
-        Some(([clamp(lo_x, self.nx), clamp(lo_y, self.ny)], [clamp(hi_x, self.nx), clamp(hi_y, self.ny)]))
+        Some((
+            [clamp(lo_x, self.nx), clamp(lo_y, self.ny)],
+            [clamp(hi_x, self.nx), clamp(hi_y, self.ny)],
+        ))
     }
 
     /// The rectangle `[x0, y0, x1, y1]` of a cell.
@@ -139,7 +151,10 @@ mod tests {
     #[test]
     fn cell_range_clamps_and_rejects_outside_boxes() {
         let spec = GridSpec::covering([0.0, 0.0], [10.0, 10.0], 0.0, 5.0);
-        assert_eq!(spec.cell_range([-3.0, 2.0], [6.0, 20.0]), Some(([0, 0], [1, 1])));
+        assert_eq!(
+            spec.cell_range([-3.0, 2.0], [6.0, 20.0]),
+            Some(([0, 0], [1, 1]))
+        );
         assert_eq!(spec.cell_range([20.0, 2.0], [30.0, 3.0]), None);
     }
 

@@ -52,7 +52,17 @@ pub(crate) struct GroundItem {
 
 impl GroundItem {
     /// A segment item from `a` to `b`; `None` if degenerate.
-    pub fn segment(kind: ItemKind, class: GroundClass, index: u32, a: V2, b: V2, half_width: f32, s0: f32, flags: u8) -> Option<GroundItem> {
+    #[allow(clippy::too_many_arguments)]
+    pub fn segment(
+        kind: ItemKind,
+        class: GroundClass,
+        index: u32,
+        a: V2,
+        b: V2,
+        half_width: f32,
+        s0: f32,
+        flags: u8,
+    ) -> Option<GroundItem> {
         let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
         let len = (dx * dx + dy * dy).sqrt();
         if !(len > 1e-4) || !(half_width > 0.0) {
@@ -63,7 +73,18 @@ impl GroundItem {
             class,
             flags,
             index,
-            g: [a[0], a[1], dx / len, dy / len, len, half_width, s0, 0.0, 0.0, 0.0],
+            g: [
+                a[0],
+                a[1],
+                dx / len,
+                dy / len,
+                len,
+                half_width,
+                s0,
+                0.0,
+                0.0,
+                0.0,
+            ],
         })
     }
 
@@ -78,7 +99,12 @@ impl GroundItem {
     }
 
     /// A triangle item; `None` if degenerate. Orientation is normalised here.
-    pub fn triangle(kind: ItemKind, class: GroundClass, index: u32, t: [V2; 3]) -> Option<GroundItem> {
+    pub fn triangle(
+        kind: ItemKind,
+        class: GroundClass,
+        index: u32,
+        t: [V2; 3],
+    ) -> Option<GroundItem> {
         let area2 = cross(sub(t[1], t[0]), sub(t[2], t[0]));
         if !(area2.abs() > 1e-6) {
             return None;
@@ -93,7 +119,13 @@ impl GroundItem {
             g[3 * i + 1] = n[1];
             g[3 * i + 2] = n[0] * a[0] + n[1] * a[1];
         }
-        Some(GroundItem { kind, class, flags: 0, index, g })
+        Some(GroundItem {
+            kind,
+            class,
+            flags: 0,
+            index,
+            g,
+        })
     }
 
     /// Axis-aligned bounds `[min, max]` of what the item covers.
@@ -102,17 +134,29 @@ impl GroundItem {
             let g = &self.g;
             let (a, b) = ([g[0], g[1]], [g[0] + g[2] * g[4], g[1] + g[3] * g[4]]);
             let r = g[5];
-            ([a[0].min(b[0]) - r, a[1].min(b[1]) - r], [a[0].max(b[0]) + r, a[1].max(b[1]) + r])
+            (
+                [a[0].min(b[0]) - r, a[1].min(b[1]) - r],
+                [a[0].max(b[0]) + r, a[1].max(b[1]) + r],
+            )
         } else {
             let v = self.triangle_vertices();
-            let min = [v[0][0].min(v[1][0]).min(v[2][0]), v[0][1].min(v[1][1]).min(v[2][1])];
-            let max = [v[0][0].max(v[1][0]).max(v[2][0]), v[0][1].max(v[1][1]).max(v[2][1])];
+            let min = [
+                v[0][0].min(v[1][0]).min(v[2][0]),
+                v[0][1].min(v[1][1]).min(v[2][1]),
+            ];
+            let max = [
+                v[0][0].max(v[1][0]).max(v[2][0]),
+                v[0][1].max(v[1][1]).max(v[2][1]),
+            ];
             (min, max)
         }
     }
 
     pub fn is_segment(&self) -> bool {
-        matches!(self.kind, ItemKind::PaintSegment | ItemKind::CurbSegment | ItemKind::SidewalkSegment)
+        matches!(
+            self.kind,
+            ItemKind::PaintSegment | ItemKind::CurbSegment | ItemKind::SidewalkSegment
+        )
     }
 
     /// Recovers the vertices of a triangle item from its half-planes (build time only).
@@ -122,9 +166,16 @@ impl GroundItem {
         // Vertex i is where edge i-1 meets edge i.
         let meet = |l1: (f32, f32, f32), l2: (f32, f32, f32)| {
             let det = l1.0 * l2.1 - l1.1 * l2.0;
-            [(l1.2 * l2.1 - l1.1 * l2.2) / det, (l1.0 * l2.2 - l1.2 * l2.0) / det]
+            [
+                (l1.2 * l2.1 - l1.1 * l2.2) / det,
+                (l1.0 * l2.2 - l1.2 * l2.0) / det,
+            ]
         };
-        [meet(line(2), line(0)), meet(line(0), line(1)), meet(line(1), line(2))]
+        [
+            meet(line(2), line(0)),
+            meet(line(0), line(1)),
+            meet(line(1), line(2)),
+        ]
     }
 
     /// True if the item may touch the cell rectangle `[x0, y0, x1, y1]` (conservative).
@@ -163,7 +214,9 @@ impl GroundItem {
     #[inline(always)]
     pub fn triangle_contains(&self, p: V2) -> bool {
         let g = &self.g;
-        g[0] * p[0] + g[1] * p[1] >= g[2] && g[3] * p[0] + g[4] * p[1] >= g[5] && g[6] * p[0] + g[7] * p[1] >= g[8]
+        g[0] * p[0] + g[1] * p[1] >= g[2]
+            && g[3] * p[0] + g[4] * p[1] >= g[5]
+            && g[6] * p[0] + g[7] * p[1] >= g[8]
     }
 
     /// Exact point test for segments: inside the band of half-width `g[5]` between the ends
@@ -236,7 +289,8 @@ pub(crate) const ZEBRA_STRIPE_M: f32 = 0.5;
 impl ZebraFrame {
     #[inline(always)]
     pub fn painted(&self, p: V2) -> bool {
-        let s = (p[0] - self.origin[0]) * self.walk_dir[0] + (p[1] - self.origin[1]) * self.walk_dir[1];
+        let s =
+            (p[0] - self.origin[0]) * self.walk_dir[0] + (p[1] - self.origin[1]) * self.walk_dir[1];
         if !(s >= self.s_start && s <= self.s_end) {
             return false;
         }
@@ -269,7 +323,17 @@ mod tests {
     use super::*;
 
     fn seg(flags: u8) -> GroundItem {
-        GroundItem::segment(ItemKind::PaintSegment, GroundClass::LaneMarking, 0, [0.0, 0.0], [10.0, 0.0], 0.1, 0.0, flags).unwrap()
+        GroundItem::segment(
+            ItemKind::PaintSegment,
+            GroundClass::LaneMarking,
+            0,
+            [0.0, 0.0],
+            [10.0, 0.0],
+            0.1,
+            0.0,
+            flags,
+        )
+        .unwrap()
     }
 
     #[test]
@@ -306,8 +370,12 @@ mod tests {
 
     #[test]
     fn triangle_contains_either_winding_and_rejects_outside() {
-        for t in [[[0.0, 0.0], [4.0, 0.0], [0.0, 4.0]], [[0.0, 0.0], [0.0, 4.0], [4.0, 0.0]]] {
-            let tri = GroundItem::triangle(ItemKind::RoadTriangle, GroundClass::Road, 0, t).unwrap();
+        for t in [
+            [[0.0, 0.0], [4.0, 0.0], [0.0, 4.0]],
+            [[0.0, 0.0], [0.0, 4.0], [4.0, 0.0]],
+        ] {
+            let tri =
+                GroundItem::triangle(ItemKind::RoadTriangle, GroundClass::Road, 0, t).unwrap();
             assert!(tri.triangle_contains([1.0, 1.0]));
             assert!(!tri.triangle_contains([3.0, 3.0]));
             assert!(!tri.triangle_contains([-0.1, 1.0]));
@@ -316,12 +384,36 @@ mod tests {
             assert!(tri.may_touch([1.0, 1.0, 2.0, 2.0]));
             assert!(!tri.may_touch([3.0, 3.0, 4.0, 4.0]));
         }
-        assert!(GroundItem::triangle(ItemKind::RoadTriangle, GroundClass::Road, 0, [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]).is_none());
+        assert!(
+            GroundItem::triangle(
+                ItemKind::RoadTriangle,
+                GroundClass::Road,
+                0,
+                [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]
+            )
+            .is_none()
+        );
     }
 
     #[test]
     fn floor_fast_matches_floor() {
-        for x in [0.0f32, -0.0, 0.5, -0.5, 1.0, -1.0, 2.999, -2.999, 1e7, -1e7, 3e9, -3e9, f32::MAX, f32::MIN, f32::INFINITY] {
+        for x in [
+            0.0f32,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            2.999,
+            -2.999,
+            1e7,
+            -1e7,
+            3e9,
+            -3e9,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+        ] {
             assert_eq!(floor_fast(x), x.floor(), "{x}");
         }
         assert!(floor_fast(f32::NAN).is_nan());
@@ -333,7 +425,12 @@ mod tests {
 
     #[test]
     fn zebra_stripes_are_half_a_metre() {
-        let z = ZebraFrame { origin: [0.0, 0.0], walk_dir: [0.0, 1.0], s_start: 0.0, s_end: 5.5 };
+        let z = ZebraFrame {
+            origin: [0.0, 0.0],
+            walk_dir: [0.0, 1.0],
+            s_start: 0.0,
+            s_end: 5.5,
+        };
         assert!(z.painted([3.0, 0.25]));
         assert!(!z.painted([3.0, 0.75]));
         assert!(z.painted([3.0, 5.25]));

@@ -30,7 +30,13 @@ pub(crate) enum Shape {
     /// A vertical panel from `a` to `b`.
     Panel { a: V2, b: V2, z0: f32, z1: f32 },
     /// A box with vertical sides, rotated by the unit axis `u` (its length direction).
-    Box { c: V2, u: V2, half: [f32; 2], z0: f32, z1: f32 },
+    Box {
+        c: V2,
+        u: V2,
+        half: [f32; 2],
+        z0: f32,
+        z1: f32,
+    },
 }
 
 /// One upright primitive.
@@ -52,8 +58,13 @@ impl Vertical {
     /// Axis-aligned 3-D bounds `(min, max)`.
     pub fn bounds(&self) -> ([f32; 3], [f32; 3]) {
         match self.shape {
-            Shape::Cylinder { c, r, z0, z1 } => ([c[0] - r, c[1] - r, z0], [c[0] + r, c[1] + r, z1]),
-            Shape::Panel { a, b, z0, z1 } => ([a[0].min(b[0]), a[1].min(b[1]), z0], [a[0].max(b[0]), a[1].max(b[1]), z1]),
+            Shape::Cylinder { c, r, z0, z1 } => {
+                ([c[0] - r, c[1] - r, z0], [c[0] + r, c[1] + r, z1])
+            }
+            Shape::Panel { a, b, z0, z1 } => (
+                [a[0].min(b[0]), a[1].min(b[1]), z0],
+                [a[0].max(b[0]), a[1].max(b[1]), z1],
+            ),
             Shape::Box { c, u, half, z0, z1 } => {
                 let ex = (u[0] * half[0]).abs() + (u[1] * half[1]).abs();
                 let ey = (u[1] * half[0]).abs() + (u[0] * half[1]).abs();
@@ -67,7 +78,12 @@ impl Vertical {
     pub fn hull(&self) -> [[f32; 3]; 8] {
         match self.shape {
             Shape::Panel { a, b, z0, z1 } => {
-                let p = [[a[0], a[1], z0], [b[0], b[1], z0], [b[0], b[1], z1], [a[0], a[1], z1]];
+                let p = [
+                    [a[0], a[1], z0],
+                    [b[0], b[1], z0],
+                    [b[0], b[1], z1],
+                    [a[0], a[1], z1],
+                ];
                 [p[0], p[1], p[2], p[3], p[0], p[0], p[0], p[0]]
             }
             Shape::Cylinder { c, r, z0, z1 } => box_corners(c, [1.0, 0.0], [r, r], z0, z1),
@@ -110,7 +126,10 @@ impl Vertical {
                 }
                 if self.material == Material::GuardRail && z < z1 - GUARD_RAIL_BAND_M {
                     let along = s * (e[0] * e[0] + e[1] * e[1]).sqrt();
-                    if along - floor_fast(along / GUARD_RAIL_POST_SPACING_M) * GUARD_RAIL_POST_SPACING_M > GUARD_RAIL_POST_WIDTH_M {
+                    if along
+                        - floor_fast(along / GUARD_RAIL_POST_SPACING_M) * GUARD_RAIL_POST_SPACING_M
+                        > GUARD_RAIL_POST_WIDTH_M
+                    {
                         return None;
                     }
                 }
@@ -205,7 +224,7 @@ fn box_corners(c: V2, u: V2, half: [f32; 2], z0: f32, z1: f32) -> [[f32; 3]; 8] 
 }
 
 /// A procedural building: an axis-aligned block standing back from every road.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub(crate) struct Building {
     pub min: V2,
     pub max: V2,
@@ -251,58 +270,133 @@ mod tests {
     use super::*;
 
     fn v(shape: Shape, material: Material) -> Vertical {
-        Vertical { shape, class: PixelClass::Pole, material, index: 0 }
+        Vertical {
+            shape,
+            class: PixelClass::Pole,
+            material,
+            index: 0,
+        }
     }
 
     #[test]
     fn cylinder_hit_distance_and_height_limits() {
-        let c = v(Shape::Cylinder { c: [10.0, 0.0], r: 0.1, z0: 0.0, z1: 3.0 }, Material::PoleMetal);
+        let c = v(
+            Shape::Cylinder {
+                c: [10.0, 0.0],
+                r: 0.1,
+                z0: 0.0,
+                z1: 3.0,
+            },
+            Material::PoleMetal,
+        );
         let t = c.intersect([0.0, 0.0, 1.5], [1.0, 0.0, 0.0]).unwrap();
         assert!((t - 9.9).abs() < 1e-4);
         // Twice as long a direction vector halves t.
         let t2 = c.intersect([0.0, 0.0, 1.5], [2.0, 0.0, 0.0]).unwrap();
         assert!((t2 - 4.95).abs() < 1e-4);
-        assert!(c.intersect([0.0, 0.0, 1.5], [1.0, 0.0, 0.2]).is_none(), "passes above the top");
-        assert!(c.intersect([0.0, 0.0, 1.5], [-1.0, 0.0, 0.0]).is_none(), "behind");
-        assert!(c.intersect([0.0, 0.5, 1.5], [1.0, 0.0, 0.0]).is_none(), "beside");
+        assert!(
+            c.intersect([0.0, 0.0, 1.5], [1.0, 0.0, 0.2]).is_none(),
+            "passes above the top"
+        );
+        assert!(
+            c.intersect([0.0, 0.0, 1.5], [-1.0, 0.0, 0.0]).is_none(),
+            "behind"
+        );
+        assert!(
+            c.intersect([0.0, 0.5, 1.5], [1.0, 0.0, 0.0]).is_none(),
+            "beside"
+        );
     }
 
     #[test]
     fn panel_and_guard_rail_openings() {
-        let wall = v(Shape::Panel { a: [5.0, -1.0], b: [5.0, 1.0], z0: 0.0, z1: 2.0 }, Material::Wall);
+        let wall = v(
+            Shape::Panel {
+                a: [5.0, -1.0],
+                b: [5.0, 1.0],
+                z0: 0.0,
+                z1: 2.0,
+            },
+            Material::Wall,
+        );
         assert!((wall.intersect([0.0, 0.0, 1.0], [1.0, 0.0, 0.0]).unwrap() - 5.0).abs() < 1e-5);
         assert!(wall.intersect([0.0, 0.0, 1.0], [1.0, 0.5, 0.0]).is_none());
         let (n, _) = wall.normal_at([5.0, 0.0, 1.0], [0.0, 0.0, 1.0]);
         assert_eq!(n, [-1.0, 0.0, 0.0]);
-        let rail = v(Shape::Panel { a: [5.0, -1.0], b: [5.0, 9.0], z0: 0.0, z1: 0.75 }, Material::GuardRail);
-        assert!(rail.intersect([0.0, 0.0, 0.6], [1.0, 0.0, 0.0]).is_some(), "rail band");
-        assert!(rail.intersect([0.0, 0.0, 0.2], [1.0, 0.0, 0.0]).is_none(), "between posts");
-        assert!(rail.intersect([0.0, -0.95, 0.2], [1.0, 0.0, 0.0]).is_some(), "post");
+        let rail = v(
+            Shape::Panel {
+                a: [5.0, -1.0],
+                b: [5.0, 9.0],
+                z0: 0.0,
+                z1: 0.75,
+            },
+            Material::GuardRail,
+        );
+        assert!(
+            rail.intersect([0.0, 0.0, 0.6], [1.0, 0.0, 0.0]).is_some(),
+            "rail band"
+        );
+        assert!(
+            rail.intersect([0.0, 0.0, 0.2], [1.0, 0.0, 0.0]).is_none(),
+            "between posts"
+        );
+        assert!(
+            rail.intersect([0.0, -0.95, 0.2], [1.0, 0.0, 0.0]).is_some(),
+            "post"
+        );
     }
 
     #[test]
     fn rotated_box_hit_and_normal() {
         let s = std::f32::consts::FRAC_1_SQRT_2;
-        let b = v(Shape::Box { c: [10.0, 0.0], u: [s, s], half: [1.0, 1.0], z0: 0.0, z1: 1.5 }, Material::VehicleBody);
+        let b = v(
+            Shape::Box {
+                c: [10.0, 0.0],
+                u: [s, s],
+                half: [1.0, 1.0],
+                z0: 0.0,
+                z1: 1.5,
+            },
+            Material::VehicleBody,
+        );
         let t = b.intersect([0.0, 0.0, 1.0], [1.0, 0.0, 0.0]).unwrap();
         assert!((t - (10.0 - 2.0f32.sqrt())).abs() < 1e-4);
         assert!(b.intersect([0.0, 0.0, 2.0], [1.0, 0.0, 0.0]).is_none());
         let (n, _) = b.normal_at([9.0, 0.0, 1.4999], [0.0, 0.0, 1.0]);
         assert_eq!(n, [0.0, 0.0, 1.0]);
         let (min, max) = b.bounds();
-        assert!((min[0] - (10.0 - 2.0f32.sqrt())).abs() < 1e-4 && (max[1] - 2.0f32.sqrt()).abs() < 1e-4);
+        assert!(
+            (min[0] - (10.0 - 2.0f32.sqrt())).abs() < 1e-4 && (max[1] - 2.0f32.sqrt()).abs() < 1e-4
+        );
     }
 
     #[test]
     fn building_walls_corners_and_roof() {
-        let b = Building { min: [20.0, -5.0], max: [30.0, 5.0], height_m: 10.0, style: 0 };
-        assert_eq!(b.intersect([0.0, 0.0, 1.5], [1.0, 0.0, 0.0]), Some((20.0, 0)));
+        let b = Building {
+            min: [20.0, -5.0],
+            max: [30.0, 5.0],
+            height_m: 10.0,
+            style: 0,
+        };
+        assert_eq!(
+            b.intersect([0.0, 0.0, 1.5], [1.0, 0.0, 0.0]),
+            Some((20.0, 0))
+        );
         // Through the corner region onto the side wall y = -5.
         let (t, axis) = b.intersect([0.0, -10.0, 1.5], [1.0, 0.2, 0.0]).unwrap();
         assert_eq!(axis, 1);
         assert!((t - 25.0).abs() < 1e-4);
-        assert!(b.intersect([0.0, 0.0, 1.5], [1.0, 0.5, 0.0]).is_none(), "beside");
-        assert!(b.intersect([0.0, 0.0, 1.5], [1.0, 0.0, 0.5]).is_none(), "over the roof");
-        assert!(b.intersect([25.0, 0.0, 1.5], [1.0, 0.0, 0.0]).is_none(), "from inside");
+        assert!(
+            b.intersect([0.0, 0.0, 1.5], [1.0, 0.5, 0.0]).is_none(),
+            "beside"
+        );
+        assert!(
+            b.intersect([0.0, 0.0, 1.5], [1.0, 0.0, 0.5]).is_none(),
+            "over the roof"
+        );
+        assert!(
+            b.intersect([25.0, 0.0, 1.5], [1.0, 0.0, 0.0]).is_none(),
+            "from inside"
+        );
     }
 }

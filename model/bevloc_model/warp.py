@@ -1,0 +1,238 @@
+"""View Fusion Module tables: where each ego BEV cell lies in each camera's top-view grid.
+
+The View Relation Module of camera ``k`` outputs a top-view grid in that camera's own ground
+frame (:class:`bevloc_model.config.TopViewConfig`). The View Fusion Module resamples those
+grids into the ego BEV grid with bilinear taps and averages the cameras covering a cell. The
+taps depend only on the rig (``vehicle_from_camera``), so they are computed here, outside the
+network, and enter the exported head as data: the rig is never baked into the weights, and an
+extrinsic jitter (or a recalibrated car) changes only the tables.
+
+The Rust runtime reimplements :func:`warp_tables_numpy` and must match it bit for bit, so every
+step is IEEE-754 double arithmetic with a fixed order of operations, one correctly rounded
+``sqrt`` and no transcendental function (those differ between maths libraries). The exact
+formulas are in ``model/README.md`` ("Warp tables"); this module is their reference.
+
+Both implementations (numpy and torch) are here and are tested to be equal exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from .config import BevGridConfig, ModelConfig, TopViewConfig
+
+CORNERS = 4
+# Below this the optical axis is (nearly) vertical and has no ground direction.
+MIN_GROUND_AXIS = 1e-6
+
+
+class RigError(ValueError):
+    """A rig whose cameras cannot be placed on the ground plane."""
+
+
+@dataclass(frozen=True)
+class WarpSpec:
+    """The two grids that define the tables; everything else follows from the rig."""
+
+    bev: BevGridConfig
+    topview: TopViewConfig
+
+    @staticmethod
+    def from_model(cfg: ModelConfig) -> "WarpSpec":
+        return WarpSpec(cfg.bev, cfg.topview)
+
+    @property
+    def bev_cells(self) -> int:
+        return self.bev.rows * self.bev.cols
+
+    @property
+    def topview_cells(self) -> int:
+        return self.topview.rows * self.topview.cols
+
+
+class WarpTablesNp(NamedTuple):
+    """``index`` i64 [..., C, 4, N], ``weight`` f32 [..., C, 4, N], ``coverage`` f32 [..., N]."""
+
+    index: NDArray[np.int64]
+    weight: NDArray[np.float32]
+    coverage: NDArray[np.float32]
+
+
+class WarpTables(NamedTuple):
+    """Torch version of :class:`WarpTablesNp` (same shapes and dtypes)."""
+
+    index: torch.Tensor
+    weight: torch.Tensor
+    coverage: torch.Tensor
+
+
+# --------------------------------------------------------------------------------------------
+# numpy (the reference)
+# --------------------------------------------------------------------------------------------
+
+
+def ground_axes_numpy(vfc: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(cos, sin) of the optical axis projected onto the ground, from ``[..., 7]`` poses."""
+    qx, qy, qz, qw = vfc[..., 3], vfc[..., 4], vfc[..., 5], vfc[..., 6]
+    ax = 2.0 * (qx * qz + qw * qy)  # R[0, 2]: camera z (optical axis) in vehicle x
+    ay = 2.0 * (qy * qz - qw * qx)  # R[1, 2]
+    n = np.sqrt(ax * ax + ay * ay)
+    if np.any(~(n > MIN_GROUND_AXIS)):
+        raise RigError("a camera's optical axis is vertical (or NaN): no ground direction")
+    return ax / n, ay / n
+
+
+def topview_coords_numpy(
+    vfc: NDArray[np.float64], spec: WarpSpec
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Continuous top-view (row, col) of every BEV cell for every camera, and coverage.
+
+    ``vfc``: f64 ``[..., C, 7]``. Returns ``rho``, ``kap`` f64 ``[..., C, N]`` and ``inside``
+    bool ``[..., C, N]``, with N = rows * cols of the BEV grid in row-major order.
+    """
+    vfc = np.asarray(vfc, dtype=np.float64)
+    b, t = spec.bev, spec.topview
+    r = np.arange(b.rows, dtype=np.float64)
+    c = np.arange(b.cols, dtype=np.float64)
+    x = b.x_max - (r + 0.5) * b.cell_m  # [R]
+    y = b.y_max - (c + 0.5) * b.cell_m  # [Cc]
+    x = np.repeat(x, b.cols)  # row-major flat cell n = r * cols + c
+    y = np.tile(y, b.rows)
+    ct, st = ground_axes_numpy(vfc)
+    tx = vfc[..., 0][..., None]
+    ty = vfc[..., 1][..., None]
+    ct = ct[..., None]
+    st = st[..., None]
+    dx = x - tx
+    dy = y - ty
+    f = ct * dx + st * dy
+    lft = ct * dy - st * dx
+    rho = (t.depth_m - f) / t.cell_m - 0.5
+    kap = (t.half_width_m - lft) / t.cell_m - 0.5
+    sf = t.wedge_slope * f
+    inside = (
+        (f > 0.0)
+        & (lft <= sf)
+        & (-lft <= sf)
+        & (rho >= 0.0)
+        & (rho < t.rows - 1)
+        & (kap >= 0.0)
+        & (kap < t.cols - 1)
+    )
+    return rho, kap, inside
+
+
+def warp_tables_numpy(vfc: NDArray[np.float64], spec: WarpSpec) -> WarpTablesNp:
+    """The reference tables for one rig ``[C, 7]`` or a batch ``[B, C, 7]`` (see README)."""
+    rho, kap, inside = topview_coords_numpy(vfc, spec)
+    tv_rows, tv_cols = spec.topview.rows, spec.topview.cols
+    n_cams = rho.shape[-2]
+    rho = np.where(inside, rho, 0.0)
+    kap = np.where(inside, kap, 0.0)
+    i0f = np.floor(rho)
+    j0f = np.floor(kap)
+    a = rho - i0f
+    bb = kap - j0f
+    i0 = i0f.astype(np.int64)
+    j0 = j0f.astype(np.int64)
+    base = (np.arange(n_cams, dtype=np.int64) * (tv_rows * tv_cols))[:, None]
+    i0w = i0 * tv_cols
+    idx = np.stack(
+        [base + i0w + j0, base + i0w + (j0 + 1), base + (i0w + tv_cols) + j0, base + (i0w + tv_cols) + (j0 + 1)],
+        axis=-2,
+    )
+    one_a = 1.0 - a
+    one_b = 1.0 - bb
+    w = np.stack([one_a * one_b, one_a * bb, a * one_b, a * bb], axis=-2)
+    ins = inside[..., None, :]
+    idx = np.where(ins, idx, 0).astype(np.int64)
+    w = np.where(ins, w, 0.0).astype(np.float32)
+    count = inside.sum(axis=-2).astype(np.float32)
+    coverage = np.maximum(count, np.float32(1.0)).astype(np.float32)
+    return WarpTablesNp(idx, w, coverage)
+
+
+# --------------------------------------------------------------------------------------------
+# torch (batched, for training; no gradient needed)
+# --------------------------------------------------------------------------------------------
+
+
+@torch.no_grad()
+def warp_tables_torch(vfc: torch.Tensor, spec: WarpSpec) -> WarpTables:
+    """Same as :func:`warp_tables_numpy` on a f64 tensor ``[B, C, 7]``, on its device."""
+    if vfc.dtype != torch.float64:
+        raise TypeError(f"vehicle_from_camera must be float64 for exact tables, got {vfc.dtype}")
+    dev = vfc.device
+    b, t = spec.bev, spec.topview
+    r = torch.arange(b.rows, dtype=torch.float64, device=dev)
+    c = torch.arange(b.cols, dtype=torch.float64, device=dev)
+    x = (b.x_max - (r + 0.5) * b.cell_m).repeat_interleave(b.cols)
+    y = (b.y_max - (c + 0.5) * b.cell_m).repeat(b.rows)
+    qx, qy, qz, qw = vfc[..., 3], vfc[..., 4], vfc[..., 5], vfc[..., 6]
+    ax = 2.0 * (qx * qz + qw * qy)
+    ay = 2.0 * (qy * qz - qw * qx)
+    n = torch.sqrt(ax * ax + ay * ay)
+    if bool(torch.any(~(n > MIN_GROUND_AXIS))):
+        raise RigError("a camera's optical axis is vertical (or NaN): no ground direction")
+    ct = (ax / n)[..., None]
+    st = (ay / n)[..., None]
+    tx = vfc[..., 0][..., None]
+    ty = vfc[..., 1][..., None]
+    dx = x - tx
+    dy = y - ty
+    f = ct * dx + st * dy
+    lft = ct * dy - st * dx
+    rho = (t.depth_m - f) / t.cell_m - 0.5
+    kap = (t.half_width_m - lft) / t.cell_m - 0.5
+    sf = t.wedge_slope * f
+    inside = (
+        (f > 0.0)
+        & (lft <= sf)
+        & (-lft <= sf)
+        & (rho >= 0.0)
+        & (rho < t.rows - 1)
+        & (kap >= 0.0)
+        & (kap < t.cols - 1)
+    )
+    zero = torch.zeros((), dtype=torch.float64, device=dev)
+    rho = torch.where(inside, rho, zero)
+    kap = torch.where(inside, kap, zero)
+    i0f = torch.floor(rho)
+    j0f = torch.floor(kap)
+    a = rho - i0f
+    bb = kap - j0f
+    i0 = i0f.to(torch.int64)
+    j0 = j0f.to(torch.int64)
+    n_cams = vfc.shape[-2]
+    base = (torch.arange(n_cams, dtype=torch.int64, device=dev) * (t.rows * t.cols))[:, None]
+    i0w = i0 * t.cols
+    idx = torch.stack(
+        [base + i0w + j0, base + i0w + (j0 + 1), base + (i0w + t.cols) + j0, base + (i0w + t.cols) + (j0 + 1)],
+        dim=-2,
+    )
+    one_a = 1.0 - a
+    one_b = 1.0 - bb
+    w = torch.stack([one_a * one_b, one_a * bb, a * one_b, a * bb], dim=-2)
+    ins = inside.unsqueeze(-2)
+    idx = torch.where(ins, idx, torch.zeros((), dtype=torch.int64, device=dev))
+    w = torch.where(ins, w, zero).to(torch.float32)
+    count = inside.sum(dim=-2).to(torch.float32)
+    coverage = torch.clamp(count, min=1.0)
+    return WarpTables(idx, w, coverage)
+
+
+def coverage_stats(tables: WarpTablesNp) -> dict[str, float]:
+    """Share of BEV cells seen by 0, 1, 2 and 3+ cameras (for the README and manifests)."""
+    inside = (tables.weight.sum(axis=-2) > 0).sum(axis=-2)
+    n = inside.size
+    return {
+        "cells_0": float((inside == 0).sum() / n),
+        "cells_1": float((inside == 1).sum() / n),
+        "cells_2": float((inside == 2).sum() / n),
+        "cells_3plus": float((inside >= 3).sum() / n),
+    }
