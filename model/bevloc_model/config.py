@@ -129,13 +129,15 @@ class ReductionConfig:
 
     Stage ``s`` has ``channels[s]`` channels, its first block strides by ``strides[s]``, and it
     has ``blocks[s]`` blocks. A final 1x1 conv maps to the transformer width d. The overall
-    reduction is ``2 * prod(strides)``.
+    reduction is ``2 * prod(strides)``. ``mids`` (empty = unpruned) sets the inner width of
+    each block in order; structured pruning writes it.
     """
 
     stem_channels: int = 48
     channels: tuple[int, ...] = (48, 96, 128)
     strides: tuple[int, ...] = (1, 2, 2)
     blocks: tuple[int, ...] = (1, 1, 1)
+    mids: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -450,6 +452,8 @@ def validate_model_config(cfg: ModelConfig, source: str) -> None:
     r = cfg.reduction
     if not (len(r.channels) == len(r.strides) == len(r.blocks)) or not r.channels:
         fail("reduction.channels, strides and blocks must be non-empty and of equal length")
+    if r.mids and len(r.mids) != sum(r.blocks):
+        fail(f"reduction.mids has {len(r.mids)} values, expected one per block ({sum(r.blocks)})")
     t = cfg.transformer
     if t.d_model % t.heads:
         fail(f"transformer.d_model {t.d_model} is not a multiple of transformer.heads {t.heads}")

@@ -184,7 +184,7 @@ class BevlocDataset(Dataset[dict[str, torch.Tensor]]):
         """Raw numpy rows of sample ``i`` for the given tensor names (all K perturbations)."""
         s, row = self.locate(i)
         h = self._open(s)
-        return {n: np.ascontiguousarray(h.get_slice(n)[row : row + 1])[0] for n in names}
+        return {n: np.array(h.get_slice(n)[row : row + 1][0]) for n in names}
 
     def __getitem__(self, item: int | tuple[int, int]) -> dict[str, torch.Tensor]:
         if isinstance(item, tuple):
@@ -200,7 +200,8 @@ class BevlocDataset(Dataset[dict[str, torch.Tensor]]):
         def one(name: str, pk: bool) -> np.ndarray:
             sl = h.get_slice(name)
             a = sl[row : row + 1, k : k + 1] if pk else sl[row : row + 1]
-            return np.ascontiguousarray(a.reshape(a.shape[2:] if pk else a.shape[1:]))
+            # np.array (not ascontiguousarray, which makes 0-d arrays 1-d) copies off the mmap.
+            return np.array(a.reshape(a.shape[2:] if pk else a.shape[1:]))
 
         out = {
             "images": torch.from_numpy(one("images", False)),

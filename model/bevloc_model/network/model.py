@@ -1,0 +1,113 @@
+"""BEV-Locator: the full network, split for the runtime into a per-camera trunk and a head.
+
+``trunk``: one camera image -> feature map (phi_I). ``head``: the six feature maps, the warp
+tables (the rig as data) and the map tensor + masks -> delta = (dx m, dy m, dyaw rad), the true
+pose in the initial vehicle frame. The full model is trunk x n_cams + head.
+
+Head = View Relation Module -> View Fusion Module (warp + camera mean) -> phi_R -> flatten +
+positional embedding -> cross-modal transformer (with the map queries of the semantic map
+encoder) -> pose decoder.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import nn
+
+from ..config import ModelConfig
+from ..warp import WarpSpec, WarpTables, warp_tables_torch
+from .aux import SegHead
+from .map_encoder import MapEncoder
+from .pose_decoder import PoseDecoder
+from .posenc import PositionalEmbedding
+from .reduction import ReductionCNN
+from .transformer import CrossModalTransformer
+from .trunk import Trunk
+from .view import ViewFusion, ViewRelation
+
+
+def _halve(n: int, times: int) -> int:
+    for _ in range(times):
+        n = (n + 1) // 2  # conv k3 p1 s2 (and 1x1 s2): ceil(n / 2)
+    return n
+
+
+class HeadOutput(NamedTuple):
+    delta: torch.Tensor  # [B, 3] metres, metres, radians
+    raw: torch.Tensor  # [B, 3] in target-range units
+    seg_logits: torch.Tensor | None  # [B, classes, rows, cols] or None
+
+
+class Head(nn.Module):
+    """Everything after the trunk. ``forward`` returns delta only (the exported graph)."""
+
+    def __init__(self, cfg: ModelConfig, feat_hw: tuple[int, int]) -> None:
+        super().__init__()
+        self.cfg = cfg
+        n, ch, d = cfg.input.n_cams, cfg.trunk.out_channels, cfg.transformer.d_model
+        self.feat_hw = feat_hw
+        self.vrm = ViewRelation(n, feat_hw, cfg.topview.rows * cfg.topview.cols)
+        self.vfm = ViewFusion(n, cfg.bev.rows, cfg.bev.cols)
+        self.reduction = ReductionCNN(ch, cfg.reduction, d)
+        halvings = 1 + sum(1 for s in cfg.reduction.strides if s == 2)
+        self.token_hw = (_halve(cfg.bev.rows, halvings), _halve(cfg.bev.cols, halvings))
+        self.pos = PositionalEmbedding(cfg.transformer.pos_embedding, *self.token_hw, d)
+        self.map_encoder = MapEncoder(cfg.map_attrs, cfg.map_encoder, d)
+        self.transformer = CrossModalTransformer(cfg.transformer)
+        self.pose = PoseDecoder(d, cfg.pose_decoder.hidden, cfg.target_scale())
+        self.seg = SegHead(ch, cfg.aux.seg_classes) if cfg.aux.seg else None
+
+    def run(self, feats: list[torch.Tensor], index: torch.Tensor, weight: torch.Tensor, coverage: torch.Tensor,
+            m: torch.Tensor, element_mask: torch.Tensor, vector_mask: torch.Tensor, with_aux: bool = False) -> HeadOutput:
+        bev = self.vfm(self.vrm(feats), index, weight, coverage)
+        seg = self.seg(bev) if (with_aux and self.seg is not None) else None
+        tokens = self.reduction(bev).flatten(2).transpose(1, 2)  # [B, N, d], row-major
+        queries = self.map_encoder(m, element_mask, vector_mask)
+        q = self.transformer(tokens, self.pos(), queries, element_mask)
+        raw = self.pose(q, element_mask)
+        return HeadOutput(raw * self.pose.scale, raw, seg)
+
+    def forward(self, *args: torch.Tensor) -> torch.Tensor:
+        """(feat_0 .. feat_{n-1}, warp_index, warp_weight, coverage, map, element_mask,
+        vector_mask) -> delta [B, 3]."""
+        n = self.cfg.input.n_cams
+        feats = list(args[:n])
+        index, weight, coverage, m, em, vm = args[n:]
+        return self.run(feats, index, weight, coverage, m, em, vm).delta
+
+
+class BevLocator(nn.Module):
+    """trunk (shared, per camera) + head."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.trunk = Trunk(cfg.input, cfg.trunk)
+        self.feat_hw = self.trunk.feature_hw()
+        self.head = Head(cfg, self.feat_hw)
+        self.warp_spec = WarpSpec.from_model(cfg)
+
+    def tables(self, vehicle_from_camera: torch.Tensor) -> WarpTables:
+        """Warp tables for a batch of rigs [B, C, 7] (f64)."""
+        return warp_tables_torch(vehicle_from_camera, self.warp_spec)
+
+    def features(self, images: torch.Tensor) -> list[torch.Tensor]:
+        """images [B, C, H, W, 3] u8 (or [B, C, 3, H, W] f32) -> per-camera feature maps."""
+        b, c = images.shape[:2]
+        f = self.trunk(images.reshape(b * c, *images.shape[2:]))
+        f = f.reshape(b, c, *f.shape[1:])
+        return [f[:, i] for i in range(c)]
+
+    def forward(self, images: torch.Tensor, vehicle_from_camera: torch.Tensor, m: torch.Tensor,
+                element_mask: torch.Tensor, vector_mask: torch.Tensor, with_aux: bool = False,
+                tables: WarpTables | None = None) -> HeadOutput:
+        t = tables if tables is not None else self.tables(vehicle_from_camera)
+        return self.head.run(self.features(images), t.index, t.weight, t.coverage, m, element_mask,
+                             vector_mask, with_aux)
+
+
+def build_model(cfg: ModelConfig) -> BevLocator:
+    """The model for ``cfg`` (a pruned model is just a config with narrower widths)."""
+    return BevLocator(cfg)

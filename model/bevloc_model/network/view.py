@@ -1,0 +1,57 @@
+"""View transformer phi_V: View Relation Module (VRM) and View Fusion Module (VFM).
+
+VRM (VPN / HDMapNet style): per camera, a Linear over the flattened feature map, H*W image
+cells -> the camera's top-view cells, shared across channels. It learns the image-to-ground
+relation of its camera, so there is one per camera.
+
+VFM: the top views are resampled into the ego BEV grid with the precomputed bilinear taps of
+:mod:`bevloc_model.warp` and averaged over the cameras that cover each cell. Only Gather, Mul,
+Add and one Div appear in the graph: no GridSample (a slow reference loop in tract) and no
+reduction over the small camera axis (a slow generic path in tract).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from ..warp import CORNERS
+
+
+class ViewRelation(nn.Module):
+    """``n_cams`` Linear(h*w -> topview cells) maps, each followed by ReLU."""
+
+    def __init__(self, n_cams: int, feat_hw: tuple[int, int], topview_cells: int) -> None:
+        super().__init__()
+        self.maps = nn.ModuleList(nn.Linear(feat_hw[0] * feat_hw[1], topview_cells) for _ in range(n_cams))
+        self.act = nn.ReLU()
+
+    def forward(self, feats: list[torch.Tensor]) -> list[torch.Tensor]:
+        """[B, C, h, w] per camera -> [B, C, topview_cells] per camera."""
+        return [self.act(m(f.flatten(2))) for m, f in zip(self.maps, feats)]
+
+
+class ViewFusion(nn.Module):
+    """Top views [B, C, T] x n_cams + tables -> ego BEV [B, C, rows, cols]."""
+
+    def __init__(self, n_cams: int, bev_rows: int, bev_cols: int) -> None:
+        super().__init__()
+        self.n_cams, self.rows, self.cols = n_cams, bev_rows, bev_cols
+
+    def forward(self, topviews: list[torch.Tensor], index: torch.Tensor, weight: torch.Tensor,
+                coverage: torch.Tensor) -> torch.Tensor:
+        """``index`` i64 [B, n_cams, 4, N] (flat into the concatenated top views of one sample),
+        ``weight`` f32 [B, n_cams, 4, N], ``coverage`` f32 [B, N] (>= 1)."""
+        b, ch, t = topviews[0].shape
+        n = index.shape[-1]
+        # [B, cams*T, C] rows of C contiguous floats: each tap is one row gather.
+        src = torch.cat(topviews, dim=2).transpose(1, 2).reshape(b * self.n_cams * t, ch)
+        offset = (torch.arange(b, device=index.device, dtype=index.dtype) * (self.n_cams * t)).view(b, 1)
+        acc = torch.zeros((), dtype=src.dtype, device=src.device)
+        for cam in range(self.n_cams):
+            for k in range(CORNERS):
+                idx = (index[:, cam, k, :] + offset).reshape(b * n)
+                w = weight[:, cam, k, :].reshape(b * n, 1).to(src.dtype)
+                acc = acc + torch.index_select(src, 0, idx) * w
+        bev = acc / coverage.reshape(b * n, 1).to(src.dtype)
+        return bev.reshape(b, n, ch).transpose(1, 2).reshape(b, ch, self.rows, self.cols)
