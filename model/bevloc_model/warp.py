@@ -18,7 +18,6 @@ Both implementations (numpy and torch) are here and are tested to be equal exact
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -55,7 +54,8 @@ class WarpSpec:
         return self.topview.rows * self.topview.cols
 
 
-class WarpTablesNp(NamedTuple):
+@dataclass(frozen=True)
+class WarpTablesNp:
     """``index`` i64 [..., C, 4, N], ``weight`` f32 [..., C, 4, N], ``coverage`` f32 [..., N]."""
 
     index: NDArray[np.int64]
@@ -63,7 +63,8 @@ class WarpTablesNp(NamedTuple):
     coverage: NDArray[np.float32]
 
 
-class WarpTables(NamedTuple):
+@dataclass(frozen=True)
+class WarpTables:
     """Torch version of :class:`WarpTablesNp` (same shapes and dtypes)."""
 
     index: torch.Tensor
@@ -150,11 +151,11 @@ def warp_tables_numpy(vfc: NDArray[np.float64], spec: WarpSpec) -> WarpTablesNp:
     one_b = 1.0 - bb
     w = np.stack([one_a * one_b, one_a * bb, a * one_b, a * bb], axis=-2)
     ins = inside[..., None, :]
-    idx = np.where(ins, idx, 0).astype(np.int64)
-    w = np.where(ins, w, 0.0).astype(np.float32)
+    idx64: NDArray[np.int64] = np.where(ins, idx, 0).astype(np.int64)
+    w32: NDArray[np.float32] = np.where(ins, w, 0.0).astype(np.float32)
     count = inside.sum(axis=-2).astype(np.float32)
-    coverage = np.maximum(count, np.float32(1.0)).astype(np.float32)
-    return WarpTablesNp(idx, w, coverage)
+    coverage: NDArray[np.float32] = np.maximum(count, np.float32(1.0)).astype(np.float32)
+    return WarpTablesNp(idx64, w32, coverage)
 
 
 # --------------------------------------------------------------------------------------------

@@ -63,7 +63,8 @@ class Head(nn.Module):
             m: torch.Tensor, element_mask: torch.Tensor, vector_mask: torch.Tensor, with_aux: bool = False) -> HeadOutput:
         bev = self.vfm(self.vrm(feats), index, weight, coverage)
         seg = self.seg(bev) if (with_aux and self.seg is not None) else None
-        tokens = self.reduction(bev).flatten(2).transpose(1, 2)  # [B, N, d], row-major
+        r = self.reduction(bev)
+        tokens = r.reshape(-1, r.shape[1], self.token_hw[0] * self.token_hw[1]).transpose(1, 2)  # [B, N, d]
         queries = self.map_encoder(m, element_mask, vector_mask)
         q = self.transformer(tokens, self.pos(), queries, element_mask)
         raw = self.pose(q, element_mask)

@@ -14,6 +14,8 @@ from torch import nn
 
 
 class PoseDecoder(nn.Module):
+    scale: torch.Tensor
+
     def __init__(self, d: int, hidden: int, scale: tuple[float, float, float]) -> None:
         super().__init__()
         self.shared = nn.Sequential(nn.Linear(d, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())

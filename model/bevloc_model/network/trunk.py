@@ -31,6 +31,9 @@ class InputNorm(nn.Module):
     normalised, nothing is done.
     """
 
+    scale: torch.Tensor
+    shift: torch.Tensor
+
     def __init__(self, cfg: InputConfig) -> None:
         super().__init__()
         self.layout = cfg.layout

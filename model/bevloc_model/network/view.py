@@ -18,17 +18,24 @@ from torch import nn
 from ..warp import CORNERS
 
 
+def _as(x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    """``x`` in ``like``'s dtype (bf16 under autocast), without a no-op Cast in the graph."""
+    return x if x.dtype == like.dtype else x.to(like.dtype)
+
+
 class ViewRelation(nn.Module):
     """``n_cams`` Linear(h*w -> topview cells) maps, each followed by ReLU."""
 
     def __init__(self, n_cams: int, feat_hw: tuple[int, int], topview_cells: int) -> None:
         super().__init__()
-        self.maps = nn.ModuleList(nn.Linear(feat_hw[0] * feat_hw[1], topview_cells) for _ in range(n_cams))
+        self.hw = feat_hw[0] * feat_hw[1]
+        self.maps = nn.ModuleList(nn.Linear(self.hw, topview_cells) for _ in range(n_cams))
         self.act = nn.ReLU()
 
     def forward(self, feats: list[torch.Tensor]) -> list[torch.Tensor]:
         """[B, C, h, w] per camera -> [B, C, topview_cells] per camera."""
-        return [self.act(m(f.flatten(2))) for m, f in zip(self.maps, feats)]
+        # Constant target shapes (no Shape ops in the exported graph).
+        return [self.act(m(f.reshape(-1, f.shape[1], self.hw))) for m, f in zip(self.maps, feats)]
 
 
 class ViewFusion(nn.Module):
@@ -46,12 +53,20 @@ class ViewFusion(nn.Module):
         n = index.shape[-1]
         # [B, cams*T, C] rows of C contiguous floats: each tap is one row gather.
         src = torch.cat(topviews, dim=2).transpose(1, 2).reshape(b * self.n_cams * t, ch)
-        offset = (torch.arange(b, device=index.device, dtype=index.dtype) * (self.n_cams * t)).view(b, 1)
-        acc = torch.zeros((), dtype=src.dtype, device=src.device)
-        for cam in range(self.n_cams):
-            for k in range(CORNERS):
-                idx = (index[:, cam, k, :] + offset).reshape(b * n)
-                w = weight[:, cam, k, :].reshape(b * n, 1).to(src.dtype)
-                acc = acc + torch.index_select(src, 0, idx) * w
-        bev = acc / coverage.reshape(b * n, 1).to(src.dtype)
+        offset = (torch.arange(b, device=index.device, dtype=index.dtype) * (self.n_cams * t)).view(b, 1, 1, 1)
+        flat = index + offset
+        if self.training:
+            # One gather of all taps and a sum over the tap axis: the same values (summed in a
+            # different order, ~1e-7), but one backward scatter instead of 4 x n_cams.
+            g = torch.index_select(src, 0, flat.reshape(-1)).reshape(b, self.n_cams * CORNERS, n, ch)
+            acc = (g * _as(weight.reshape(b, self.n_cams * CORNERS, n, 1), src)).sum(1).reshape(b * n, ch)
+        else:
+            # The exported form: Gather, Mul and Add per tap, no reduction over a small axis.
+            acc = torch.zeros((), dtype=src.dtype, device=src.device)
+            for cam in range(self.n_cams):
+                for k in range(CORNERS):
+                    idx = flat[:, cam, k, :].reshape(b * n)
+                    w = _as(weight[:, cam, k, :].reshape(b * n, 1), src)
+                    acc = acc + torch.index_select(src, 0, idx) * w
+        bev = acc / _as(coverage.reshape(b * n, 1), src)
         return bev.reshape(b, n, ch).transpose(1, 2).reshape(b, ch, self.rows, self.cols)

@@ -1,0 +1,149 @@
+"""Artifact manifests and golden vectors.
+
+Every exported variant folder (``f32``, ``int8-qdq``, ``int8-qop``) holds ``trunk.onnx``,
+``head.onnx``, ``manifest.json`` and ``golden.safetensors``. The manifest says everything the
+runtime needs to feed the graphs and to trust them: sha256 of each file, input and output
+names, shapes and dtypes, the image normalisation, the BEV grid, the warp grid spec, the rig
+the model was trained for, the training config, and measured metrics each with the command
+that measured them (``evaluate --update-manifest`` adds those).
+"""
+
+from __future__ import annotations
+
+import collections
+import hashlib
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnx
+from safetensors.numpy import save_file
+
+from .config import ModelConfig, to_dict
+
+MANIFEST_FORMAT = "bevloc-model-manifest"
+MANIFEST_VERSION = 1
+
+_ONNX_DTYPES = {1: "float32", 2: "uint8", 3: "int8", 6: "int32", 7: "int64", 10: "float16", 11: "float64", 16: "bfloat16"}
+
+
+def sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def graph_io(path: Path) -> dict[str, Any]:
+    """Names, shapes and dtypes of a graph's inputs and outputs, and its op histogram."""
+    m = onnx.load(str(path), load_external_data=False)
+
+    def vi(v: Any) -> dict[str, Any]:
+        t = v.type.tensor_type
+        return {"name": v.name, "dtype": _ONNX_DTYPES.get(t.elem_type, str(t.elem_type)),
+                "shape": [d.dim_value if d.HasField("dim_value") else d.dim_param for d in t.shape.dim]}
+
+    inits = {i.name for i in m.graph.initializer}
+    ops = collections.Counter(n.op_type for n in m.graph.node)
+    return {"inputs": [vi(v) for v in m.graph.input if v.name not in inits],
+            "outputs": [vi(v) for v in m.graph.output],
+            "opset": max((o.version for o in m.opset_import if o.domain in ("", "ai.onnx")), default=0),
+            "ops": dict(sorted(ops.items()))}
+
+
+def command_line() -> str:
+    return " ".join(shlex.quote(a) for a in [Path(sys.executable).name, "-m", *_module_argv()])
+
+
+def _module_argv() -> list[str]:
+    main = sys.modules.get("__main__")
+    spec = getattr(main, "__spec__", None)
+    name = spec.name if spec is not None else sys.argv[0]
+    return [name, *sys.argv[1:]]
+
+
+def build_manifest(variant: str, folder: Path, cfg: ModelConfig, feat_shape: tuple[int, ...],
+                   checkpoint: dict[str, Any] | None, checkpoint_path: str | None,
+                   data_index: dict[str, Any] | None, parity: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    """The manifest dict of a variant folder (files must already be in place)."""
+    files = {}
+    for role in ("trunk", "head"):
+        p = folder / f"{role}.onnx"
+        files[role] = {"file": p.name, "sha256": sha256(p), "bytes": p.stat().st_size, **graph_io(p)}
+    inp = cfg.input
+    meta = (data_index or {}).get("meta", {})
+    b, t = cfg.bev, cfg.topview
+    return {
+        "format": MANIFEST_FORMAT,
+        "version": MANIFEST_VERSION,
+        "variant": variant,
+        "model": cfg.name,
+        "created_unix": int(time.time()),
+        "n_cams": inp.n_cams,
+        "files": files,
+        "golden": {"file": "golden.safetensors", "sha256": sha256(folder / "golden.safetensors")}
+        if (folder / "golden.safetensors").exists() else None,
+        "normalization": {
+            "layout": inp.layout, "mean": list(inp.mean), "std": list(inp.std),
+            "meaning": ("trunk input is the u8 RGB image [1, H, W, 3] as in the dataset; the graph computes "
+                        "(x - mean) / std" if inp.layout == "u8_nhwc" else
+                        "trunk input is float32 [1, 3, H, W] = (pixel - mean) / std, pixel in [0, 255]"),
+            "image_hw": [inp.image_h, inp.image_w],
+            "preprocess": meta.get("preprocess"),
+        },
+        "feature_map": {"shape": list(feat_shape), "dtype": "float32",
+                        "meaning": "trunk output = head input feat_k for camera k (rig order)"},
+        "bev_grid": {"x_min": b.x_min, "x_max": b.x_max, "y_min": b.y_min, "y_max": b.y_max, "cell_m": b.cell_m,
+                     "rows": b.rows, "cols": b.cols,
+                     "layout": "row r: x = x_max - (r + 0.5) cell (row 0 ahead); col c: y = y_max - (c + 0.5) cell"},
+        "warp": {"spec": "model/README.md, 'Warp tables'", "topview": to_dict(t),
+                 "topview_rows": t.rows, "topview_cols": t.cols,
+                 "warp_index": {"dtype": "int64", "shape": [1, inp.n_cams, 4, b.rows * b.cols]},
+                 "warp_weight": {"dtype": "float32", "shape": [1, inp.n_cams, 4, b.rows * b.cols]},
+                 "coverage": {"dtype": "float32", "shape": [1, b.rows * b.cols]}},
+        "output": {"name": "delta", "shape": [1, 3], "dtype": "float32",
+                   "meaning": "init_from_true estimate (dx m, dy m, dyaw rad) in the initial vehicle frame; "
+                              "refined world_from_vehicle = world_from_init * delta"},
+        "rig": {"name": meta.get("rig", {}).get("name"), "sha256": meta.get("rig", {}).get("sha256"),
+                "cameras": [{"name": c.get("name"), "vehicle_from_camera": c.get("vehicle_from_camera"),
+                             "intrinsics": c.get("intrinsics")} for c in meta.get("cameras", [])]},
+        "model_config": to_dict(cfg),
+        "training": {"checkpoint": checkpoint_path,
+                     "step": (checkpoint or {}).get("step"),
+                     "samples_seen": (checkpoint or {}).get("samples_seen"),
+                     "train_config": (checkpoint or {}).get("train_config")},
+        "parity": parity,
+        "metrics": {},
+        "made_by": command_line(),
+        **extra,
+    }
+
+
+def publish(tmp: Path, final: Path) -> None:
+    """Replaces ``final`` with a copy of the finished folder ``tmp`` (world-readable)."""
+    import os
+    import shutil
+
+    if final.exists():
+        shutil.rmtree(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copytree(tmp, final)
+    os.chmod(final, 0o755)
+    for p in final.iterdir():
+        os.chmod(p, 0o644)
+
+
+def write_json(obj: Any, path: Path) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2) + "\n")
+    tmp.replace(path)
+
+
+def write_golden(path: Path, arrays: dict[str, np.ndarray], meta: dict[str, str]) -> None:
+    """Golden vectors as safetensors (the format the Rust side already reads)."""
+    save_file({k: np.ascontiguousarray(v) for k, v in arrays.items()}, str(path), metadata=meta)

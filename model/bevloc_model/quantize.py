@@ -1,0 +1,152 @@
+"""int8 post-training static quantization of an exported pair, in QDQ and QOperator formats.
+
+    python -m bevloc_model.quantize --export runs/edge/export --data /work/data/karlsruhe-train \
+        --calib-samples 256
+
+reads ``<export>/f32/`` and writes ``<export>/int8-qdq/`` and ``<export>/int8-qop/`` (same
+files as f32: trunk.onnx, head.onnx, manifest.json, golden.safetensors).
+
+Calibration: MinMax over ``--calib-samples`` real (sample, perturbation) pairs spread over the
+dataset: each camera image for the trunk, and the head's real inputs (the f32 trunk's features,
+the sample's warp tables and map) for the head. Weights are int8 per channel, activations
+uint8 per tensor.
+
+Only Conv, MatMul and Gemm are quantized. Everything else (the Gather warp, LayerNorm,
+Softmax, the masks, the additive key-padding bias) stays float, so no -1e4 mask value ever
+reaches a quantized tensor (a -1e9 mask in a quantized op wrecked calibration in the
+prototype). Note from the facts: tract runs QDQ graphs in f32 (with extra passes) while
+QOperator reaches int8 kernels; measure both in the runtime.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType,
+                                      quantize_static)
+from onnxruntime.quantization.shape_inference import quant_pre_process
+
+from .config import model_config_from_dict
+from .data import BevlocDataset, DatasetError, all_pairs
+from .manifest import build_manifest, publish, write_golden, write_json
+from .onnx_runner import OnnxPair, session
+from .warp import WarpSpec, warp_tables_numpy
+
+QUANT_OPS = ["Conv", "MatMul", "Gemm"]
+FORMATS = {"qdq": QuantFormat.QDQ, "qop": QuantFormat.QOperator}
+
+
+class _Reader(CalibrationDataReader):
+    def __init__(self, feeds: Iterator[dict[str, np.ndarray]]) -> None:
+        self._it = feeds
+
+    def get_next(self) -> dict[str, np.ndarray] | None:
+        return next(self._it, None)
+
+
+def _samples(ds: BevlocDataset, n: int) -> list[tuple[int, int]]:
+    return all_pairs(len(ds), ds.k, n)[:n]
+
+
+def trunk_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]]) -> Iterator[dict[str, np.ndarray]]:
+    for i, _ in pairs:
+        imgs = ds.read(i, ("images",))["images"]
+        for c in range(pair.n_cams):
+            yield {"image": pair.trunk_input(imgs[c])}
+
+
+def head_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], spec: WarpSpec
+               ) -> Iterator[dict[str, np.ndarray]]:
+    for p in pairs:
+        it = {k: v.numpy() for k, v in ds[p].items()}
+        t = warp_tables_numpy(it["vehicle_from_camera"], spec)
+        yield pair.head_feeds(pair.features(it["images"]), t, it["map"], it["element_mask"], it["vector_mask"])
+
+
+def quantize_one(src: Path, dst: Path, reader: CalibrationDataReader, fmt: QuantFormat) -> None:
+    with tempfile.TemporaryDirectory() as tmpd:
+        pre = Path(tmpd) / "pre.onnx"
+        quant_pre_process(str(src), str(pre), skip_symbolic_shape=True)
+        quantize_static(str(pre), str(dst), reader, quant_format=fmt, per_channel=True,
+                        activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                        op_types_to_quantize=QUANT_OPS, calibrate_method=CalibrationMethod.MinMax,
+                        extra_options={"ActivationSymmetric": False})
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="int8 static quantization (QDQ and QOperator) of an export")
+    ap.add_argument("--export", type=Path, required=True, help="folder holding f32/ (from bevloc_model.export)")
+    ap.add_argument("--data", type=Path, required=True, help="calibration dataset folder (training data)")
+    ap.add_argument("--calib-samples", type=int, default=256)
+    ap.add_argument("--formats", nargs="+", choices=sorted(FORMATS), default=["qdq", "qop"])
+    ap.add_argument("--check-samples", type=int, default=8, help="pairs for the int8-vs-f32 deviation check")
+    args = ap.parse_args(argv)
+    f32 = args.export / "f32"
+    try:
+        man = json.loads((f32 / "manifest.json").read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        print(f"error: {f32}/manifest.json: {e} (run bevloc_model.export first)", file=sys.stderr)
+        return 1
+    cfg = model_config_from_dict(man["model_config"], str(f32 / "manifest.json"))
+    spec = WarpSpec.from_model(cfg)
+    try:
+        ds = BevlocDataset(args.data, expect_cams=cfg.input.n_cams, expect_image_hw=(cfg.input.image_h, cfg.input.image_w))
+    except DatasetError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    ref = OnnxPair.open(f32)
+    calib = _samples(ds, args.calib_samples)
+    check = [(i, k) for i, k in _samples(ds, args.check_samples)]
+    for name in args.formats:
+        variant = f"int8-{name}"
+        out = args.export / variant
+        with tempfile.TemporaryDirectory(dir=args.export) as tmpd:
+            tmp = Path(tmpd)
+            quantize_one(f32 / "trunk.onnx", tmp / "trunk.onnx", _Reader(trunk_feeds(ref, ds, calib)), FORMATS[name])
+            quantize_one(f32 / "head.onnx", tmp / "head.onnx", _Reader(head_feeds(ref, ds, calib, spec)), FORMATS[name])
+            q = OnnxPair(session(tmp / "trunk.onnx"), session(tmp / "head.onnx"), ref.n_cams, ref.layout, man)
+            diffs, golden_rows = [], []
+            for p in check:
+                it = {k: v.numpy() for k, v in ds[p].items()}
+                t = warp_tables_numpy(it["vehicle_from_camera"], spec)
+                d_ref = ref.delta(ref.head_feeds(ref.features(it["images"]), t, it["map"], it["element_mask"],
+                                                 it["vector_mask"]))
+                d_q = q.delta(q.head_feeds(q.features(it["images"]), t, it["map"], it["element_mask"], it["vector_mask"]))
+                diffs.append(np.abs(d_ref - d_q))
+                golden_rows.append((it, t, d_q))
+            dd = np.stack(diffs)
+            from .export import golden_arrays
+
+            samples = [it for it, _, _ in golden_rows[: man.get("golden_samples", 2)]]
+            write_golden(tmp / "golden.safetensors", golden_arrays(None, q, samples, spec),
+                         {"bevloc": json.dumps({"format": "bevloc-golden", "variant": variant, "samples": len(samples),
+                                                "data": str(args.data)})})
+            parity = {"reference": "f32 onnx", "samples": len(check), "inputs": str(args.data),
+                      "max_abs_delta_diff": float(dd.max()), "mean_abs_delta_diff": [float(v) for v in dd.mean(0)],
+                      "note": "int8 is not gated on parity; its accuracy is measured by evaluate"}
+            ck_info = man.get("training", {})
+            m2 = build_manifest(variant, tmp, cfg, tuple(man["feature_map"]["shape"]),
+                                {"step": ck_info.get("step"), "samples_seen": ck_info.get("samples_seen"),
+                                 "train_config": ck_info.get("train_config")}, ck_info.get("checkpoint"),
+                                {"meta": {"rig": {"name": man["rig"]["name"], "sha256": man["rig"]["sha256"]},
+                                          "cameras": man["rig"]["cameras"],
+                                          "preprocess": man["normalization"].get("preprocess")}},
+                                parity, {"quantization": {"format": name, "ops": QUANT_OPS, "weights": "int8 per channel",
+                                                          "activations": "uint8 per tensor (MinMax)",
+                                                          "calibration": {"data": str(args.data),
+                                                                          "pairs": len(calib)}},
+                                         "macs": man.get("macs")})
+            write_json(m2, tmp / "manifest.json")
+            publish(tmp, out)
+        print(f"ok: {out} (max |delta int8 - f32| {dd.max():.2e} over {len(check)} pairs)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,101 @@
+"""Export parity (< 1e-4 on delta), the refusal on failed parity, pruning, int8, paper export."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import onnx
+import pytest
+import torch
+from safetensors.numpy import load_file
+
+from bevloc_model.checkpoint import load_model, model_payload, save_atomic
+from bevloc_model.export import main as export_main
+from bevloc_model.network import build_model
+from bevloc_model.onnx_runner import OnnxPair
+from bevloc_model.prune import main as prune_main
+from bevloc_model.quantize import main as quantize_main
+from bevloc_model.warp import warp_tables_numpy
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+@pytest.fixture(scope="module")
+def tiny_ckpt(tmp_path_factory: pytest.TempPathFactory, tiny_cfg) -> Path:
+    torch.manual_seed(0)
+    model = build_model(tiny_cfg)
+    # non-trivial BN statistics, so that folding BN into the convs is exercised
+    for m in model.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.5, 0.5)
+            m.running_var.uniform_(0.5, 2.0)
+            m.weight.data.uniform_(0.5, 1.5)
+    p = tmp_path_factory.mktemp("ck") / "tiny.pt"
+    save_atomic({**model_payload(model), "kind": "model"}, p)
+    return p
+
+
+def test_export_parity_and_manifest(tmp_path: Path, tiny_ckpt: Path, synth_data: Path) -> None:
+    out = tmp_path / "exp"
+    assert export_main(["--checkpoint", str(tiny_ckpt), "--data", str(synth_data), "--out", str(out),
+                        "--parity-samples", "4"]) == 0
+    man = json.loads((out / "f32" / "manifest.json").read_text())
+    assert man["parity"]["passed"] and man["parity"]["max_abs_delta_diff"] < 1e-4
+    assert man["files"]["trunk"]["opset"] == 17 and man["files"]["head"]["opset"] == 17
+    head_ops = man["files"]["head"]["ops"]
+    assert "GridSample" not in head_ops and "Gather" in head_ops
+    names = [i["name"] for i in man["files"]["head"]["inputs"]]
+    assert names == [f"feat_{c}" for c in range(6)] + ["warp_index", "warp_weight", "coverage", "map",
+                                                        "element_mask", "vector_mask"]
+    assert man["files"]["trunk"]["inputs"] == [{"name": "image", "dtype": "uint8", "shape": [1, 128, 320, 3]}]
+    # static shapes everywhere
+    for role in ("trunk", "head"):
+        g = onnx.load(str(out / "f32" / f"{role}.onnx"))
+        for v in [*g.graph.input, *g.graph.output]:
+            assert all(d.HasField("dim_value") for d in v.type.tensor_type.shape.dim)
+    # the golden vectors replay through onnxruntime, and their tables are the numpy reference
+    gold = load_file(str(out / "f32" / "golden.safetensors"))
+    pair = OnnxPair.open(out / "f32")
+    model, _ = load_model(tiny_ckpt)
+    for s in range(gold["images"].shape[0]):
+        t = warp_tables_numpy(gold["vehicle_from_camera"][s], model.warp_spec)
+        np.testing.assert_array_equal(t.index, gold["warp_index"][s])
+        feats = pair.features(gold["images"][s])
+        d = pair.delta(pair.head_feeds(feats, t, gold["map"][s], gold["element_mask"][s], gold["vector_mask"][s]))
+        np.testing.assert_allclose(d, gold["delta"][s], atol=1e-6)
+        np.testing.assert_allclose(gold["delta_torch"][s], gold["delta"][s], atol=1e-4)
+
+
+def test_export_refuses_on_failed_parity(tmp_path: Path, tiny_ckpt: Path) -> None:
+    out = tmp_path / "exp"
+    assert export_main(["--checkpoint", str(tiny_ckpt), "--out", str(out), "--parity-samples", "1",
+                        "--tol", "-1"]) == 1
+    assert not (out / "f32").exists()
+
+
+def test_prune_then_export_and_int8(tmp_path: Path, tiny_ckpt: Path, synth_data: Path) -> None:
+    pr = tmp_path / "pruned"
+    assert prune_main(["--checkpoint", str(tiny_ckpt), "--ratio", "0.5", "--out", str(pr)]) == 0
+    model, _ = load_model(pr / "pruned.pt")
+    assert model.cfg.trunk.channels == (4, 8, 8, 8) and len(model.cfg.reduction.mids) == 2
+    assert "channels = [" in (pr / "model.toml").read_text()
+    out = tmp_path / "exp"
+    assert export_main(["--checkpoint", str(pr / "pruned.pt"), "--data", str(synth_data), "--out", str(out),
+                        "--parity-samples", "2"]) == 0
+    assert quantize_main(["--export", str(out), "--data", str(synth_data), "--calib-samples", "4",
+                          "--check-samples", "2"]) == 0
+    for variant in ("int8-qdq", "int8-qop"):
+        man = json.loads((out / variant / "manifest.json").read_text())
+        ops = set(man["files"]["trunk"]["ops"])
+        assert ("QuantizeLinear" in ops) if variant == "int8-qdq" else ("QLinearConv" in ops)
+        assert man["parity"]["max_abs_delta_diff"] < 0.5
+
+
+def test_paper_config_exports(tmp_path: Path) -> None:
+    """The paper config builds and exports (untrained, random inputs) with parity."""
+    out = tmp_path / "paper"
+    assert export_main(["--config", str(CONFIGS / "paper.toml"), "--out", str(out), "--parity-samples", "1",
+                        "--golden-samples", "1"]) == 0
+    man = json.loads((out / "f32" / "manifest.json").read_text())
+    assert man["files"]["trunk"]["inputs"][0]["shape"] == [1, 270, 480, 3]
+    assert man["feature_map"]["shape"] == [1, 64, 17, 30]
