@@ -212,6 +212,29 @@ pub enum CalibError {
         /// The camera_info path looked for.
         info: PathBuf,
     },
+
+    /// A camera's optical axis is (nearly) vertical or NaN, so it has no ground direction and
+    /// no top view: the warp tables cannot place it (Python `RigError`).
+    #[error(
+        "rig: camera `{camera}` (#{index}): optical axis is vertical or NaN, no ground direction (|axis on ground| = {ground_norm})"
+    )]
+    VerticalOpticalAxis {
+        /// The camera, by name.
+        camera: String,
+        /// Position of the camera in the rig, from 0.
+        index: usize,
+        /// Length of the optical axis projected onto the ground (must exceed 1e-6).
+        ground_norm: f64,
+    },
+
+    /// A warp-table grid is not a positive whole number of cells.
+    #[error("warp spec: field `{field}`: {reason}")]
+    BadWarpSpec {
+        /// The field, as the Python config spells it, e.g. `topview.depth_m`.
+        field: &'static str,
+        /// Why.
+        reason: String,
+    },
 }
 
 impl CalibError {
@@ -240,7 +263,9 @@ impl CalibError {
             | Yaml { .. }
             | UnknownFormat { .. }
             | Write { .. }
-            | MissingCameraInfo { .. } => {}
+            | MissingCameraInfo { .. }
+            | VerticalOpticalAxis { .. }
+            | BadWarpSpec { .. } => {}
         }
         self
     }

@@ -15,6 +15,7 @@ pub mod error;
 pub mod formats;
 pub mod rig;
 mod validate;
+pub mod warp;
 
 #[cfg(test)]
 mod default_rig;
@@ -24,3 +25,4 @@ pub use error::CalibError;
 pub use formats::Format;
 pub use rig::{DEFAULT_RIG_JSON, Rig, default_rig_path};
 pub use validate::QUATERNION_NORM_TOLERANCE;
+pub use warp::{WarpSpec, WarpTables, warp_tables, warp_tables_from_poses};

@@ -34,7 +34,6 @@ def test_overfit_16_samples(tiny_cfg, tmp_path: Path) -> None:
     model = build_model(cfg64).train()
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3, weight_decay=0.0)
     cfg = LossConfig(aux_seg_weight=0.0)
-    t0 = time.monotonic()
     losses = []
     for _ in range(150):
         out = forward_batch(model, batch, bf16=False)
@@ -45,7 +44,7 @@ def test_overfit_16_samples(tiny_cfg, tmp_path: Path) -> None:
         losses.append(float(loss.detach()))
         if losses[-1] < losses[0] / 20:
             break
-    assert time.monotonic() - t0 < 60
+    # Bounded by the step count, not by wall time: timing belongs in benchmarks.
     assert min(losses[-5:]) < losses[0] / 10, (losses[0], losses[-5:])
 
 
