@@ -610,7 +610,7 @@ fn build_grid(
 /// Hand-built maps for the unit tests of the runtime side.
 #[cfg(test)]
 pub(crate) mod test_support {
-    use crate::element::{DashPhase, ElementClass, HdMap, MapElement, MapOrigin, Shape};
+    use crate::element::{DashPhase, ElementClass, HdMap, MapElement, Shape};
     use nalgebra::Point2;
 
     pub(crate) fn element(
@@ -636,19 +636,7 @@ pub(crate) mod test_support {
     }
 
     pub(crate) fn map(elements: Vec<MapElement>) -> HdMap {
-        HdMap {
-            name: "test".into(),
-            origin: MapOrigin {
-                utm_zone: 32,
-                northern: true,
-                easting_m: 0.0,
-                northing_m: 0.0,
-                from_local_xy: false,
-            },
-            left_hand_traffic: false,
-            elements,
-            lanelets: Vec::new(),
-        }
+        HdMap::in_local_frame("test", elements, Vec::new())
     }
 }
 

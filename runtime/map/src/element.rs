@@ -175,3 +175,24 @@ pub struct HdMap {
     pub elements: Vec<MapElement>,
     pub lanelets: Vec<Lanelet>,
 }
+
+impl HdMap {
+    /// A map built in code rather than loaded from a file (tests, synthetic scenes): its local
+    /// frame is taken as is, right-hand traffic, with a nominal origin at UTM 32N (0, 0) that
+    /// only reports read.
+    pub fn in_local_frame(name: &str, elements: Vec<MapElement>, lanelets: Vec<Lanelet>) -> HdMap {
+        HdMap {
+            name: name.into(),
+            origin: MapOrigin {
+                utm_zone: 32,
+                northern: true,
+                easting_m: 0.0,
+                northing_m: 0.0,
+                from_local_xy: false,
+            },
+            left_hand_traffic: false,
+            elements,
+            lanelets,
+        }
+    }
+}

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use bevloc_map::{
     BevRange, BoundaryKind, CompiledMap, DashPhase, ElementClass, HdMap, LoadOptions, LocalMap,
-    MapElement, MapOrigin, MapTensor, Shape, encode, load_map,
+    MapElement, MapTensor, Shape, encode, load_map,
 };
 use nalgebra::{Isometry2, Point2, Vector2};
 
@@ -129,19 +129,7 @@ fn street() -> HdMap {
             ]],
         ));
     }
-    HdMap {
-        name: "street".into(),
-        origin: MapOrigin {
-            utm_zone: 32,
-            northern: true,
-            easting_m: 0.0,
-            northing_m: 0.0,
-            from_local_xy: false,
-        },
-        left_hand_traffic: false,
-        elements,
-        lanelets: Vec::new(),
-    }
+    HdMap::in_local_frame("street", elements, Vec::new())
 }
 
 #[test]

@@ -606,7 +606,7 @@ fn link_successors(lanes: &mut [Lane]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use bevloc_map::{Lanelet, MapOrigin};
+    use bevloc_map::Lanelet;
     use rand::SeedableRng;
 
     fn lanelet(id: i64, x0: f64, x1: f64, one_way: bool) -> Lanelet {
@@ -625,19 +625,7 @@ mod tests {
     }
 
     fn map(lanelets: Vec<Lanelet>) -> HdMap {
-        HdMap {
-            name: "test".into(),
-            origin: MapOrigin {
-                utm_zone: 32,
-                northern: true,
-                easting_m: 0.0,
-                northing_m: 0.0,
-                from_local_xy: false,
-            },
-            left_hand_traffic: false,
-            elements: vec![],
-            lanelets,
-        }
+        HdMap::in_local_frame("test", vec![], lanelets)
     }
 
     #[test]

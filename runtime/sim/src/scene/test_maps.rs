@@ -1,8 +1,7 @@
 //! Hand-built maps for unit tests.
 
 use bevloc_map::{
-    BoundaryKind, DashPhase, ElementClass, HdMap, Lanelet, LaneletKind, MapElement, MapOrigin,
-    Shape,
+    BoundaryKind, DashPhase, ElementClass, HdMap, Lanelet, LaneletKind, MapElement, Shape,
 };
 use nalgebra::Point2;
 
@@ -58,19 +57,7 @@ pub(crate) fn lanelet(
 }
 
 pub(crate) fn empty_map() -> HdMap {
-    HdMap {
-        name: "test".into(),
-        origin: MapOrigin {
-            utm_zone: 32,
-            northern: true,
-            easting_m: 0.0,
-            northing_m: 0.0,
-            from_local_xy: false,
-        },
-        left_hand_traffic: false,
-        elements: Vec::new(),
-        lanelets: Vec::new(),
-    }
+    HdMap::in_local_frame("test", Vec::new(), Vec::new())
 }
 
 /// A 100 m two-lane road along +x: lanes y in [-3.5, 0] (eastbound) and [0, 3.5]
