@@ -332,32 +332,23 @@ fn add_pole(parts: &mut Parts, e: &MapElement, index: u32, to: &impl Fn(&Point2<
     let angle = (hash64(e.id as u64 ^ 0x51) % 6283) as f32 / 1000.0;
     let u = [angle.cos(), angle.sin()];
     // The housing or plate hangs from the top: the loader's height is the landmark's top.
-    let head = if light {
-        Vertical {
-            shape: Shape::Box {
-                c,
-                u,
-                half: [0.2, 0.2],
-                z0: (h - 0.9).max(0.0),
-                z1: h,
-            },
-            class: PixelClass::Pole,
-            material: Material::LightHead,
-            index,
-        }
+    // Light housing: 0.4 m square, 0.9 m tall; sign plate: 0.08 x 0.7 m, 0.6 m tall.
+    let (half, drop_m, material) = if light {
+        ([0.2, 0.2], 0.9, Material::LightHead)
     } else {
-        Vertical {
-            shape: Shape::Box {
-                c,
-                u,
-                half: [0.04, 0.35],
-                z0: (h - 0.6).max(0.0),
-                z1: h,
-            },
-            class: PixelClass::Pole,
-            material: Material::SignPlate,
-            index,
-        }
+        ([0.04, 0.35], 0.6, Material::SignPlate)
+    };
+    let head = Vertical {
+        shape: Shape::Box {
+            c,
+            u,
+            half,
+            z0: (h - drop_m).max(0.0),
+            z1: h,
+        },
+        class: PixelClass::Pole,
+        material,
+        index,
     };
     parts.verticals.push(head);
 }
