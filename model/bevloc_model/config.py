@@ -156,6 +156,9 @@ class TransformerConfig:
     decoder_layers: int = 2
     pe_in_value: bool = True
     pos_embedding: str = "sine"
+    # Add each map element's position, in the BEV tokens' Fourier code, to its query
+    # (network/posenc.py, MapQueryPosition); needs pos_embedding = "fourier".
+    query_pos: bool = False
     norm_first: bool = False
     dropout: float = 0.0
 
@@ -261,7 +264,7 @@ class OptimConfig:
 
 @dataclass(frozen=True)
 class LossConfig:
-    """Pose loss (see :mod:`bevloc_model.loss`) plus the optional auxiliary segmentation loss.
+    """Pose loss (see :mod:`bevloc_model.loss`) plus the optional auxiliary losses.
 
     ``kind = "normalized"`` (default): Smooth-L1 with ``beta`` on targets divided by the model's
     ``target_range``; ``translation_weight`` scales the x and y terms. ``kind = "paper"``:
@@ -274,6 +277,8 @@ class LossConfig:
     alpha: float = 0.04
     paper_beta: float = 1.0
     aux_seg_weight: float = 0.2
+    # Cross-attention supervision (network/attn_target.py); 0 turns it off.
+    aux_attn_weight: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -457,10 +462,12 @@ def validate_model_config(cfg: ModelConfig, source: str) -> None:
     t = cfg.transformer
     if t.d_model % t.heads:
         fail(f"transformer.d_model {t.d_model} is not a multiple of transformer.heads {t.heads}")
-    if t.pos_embedding not in ("sine", "learned"):
-        fail(f"transformer.pos_embedding: '{t.pos_embedding}' is not one of sine, learned")
-    if t.pos_embedding == "sine" and t.d_model % 4:
-        fail("transformer.d_model must be a multiple of 4 for the 2-D sine embedding")
+    if t.pos_embedding not in ("sine", "fourier", "learned"):
+        fail(f"transformer.pos_embedding: '{t.pos_embedding}' is not one of sine, fourier, learned")
+    if t.pos_embedding in ("sine", "fourier") and t.d_model % 4:
+        fail(f"transformer.d_model must be a multiple of 4 for the 2-D {t.pos_embedding} embedding")
+    if t.query_pos and t.pos_embedding != "fourier":
+        fail("transformer.query_pos needs transformer.pos_embedding = \"fourier\" (one code for both)")
     if not cfg.map_encoder.channels:
         fail("map_encoder.channels must not be empty")
     if cfg.topview.wedge_slope <= 0:

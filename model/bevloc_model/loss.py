@@ -1,4 +1,6 @@
-"""Pose loss (Smooth-L1 on dx, dy, dyaw) and the optional auxiliary segmentation loss.
+"""Pose loss (Smooth-L1 on dx, dy, dyaw) and the optional auxiliary losses (training only):
+BEV segmentation (``aux_seg_weight``) and cross-attention supervision (``aux_attn_weight``,
+:mod:`bevloc_model.network.attn_target`).
 
 Units. The target is ``init_from_true`` = (dx m, dy m, dyaw rad): the true pose in the initial
 vehicle frame (x forward = longitudinal, y left = lateral).
@@ -41,6 +43,7 @@ class LossParts(NamedTuple):
     y: torch.Tensor
     yaw: torch.Tensor
     seg: torch.Tensor
+    attn: torch.Tensor
 
 
 def pose_loss(delta: torch.Tensor, target: torch.Tensor, scale: torch.Tensor, cfg: LossConfig
@@ -65,12 +68,18 @@ def seg_loss(logits: torch.Tensor, truth: torch.Tensor) -> torch.Tensor:
 
 
 def total_loss(delta: torch.Tensor, target: torch.Tensor, scale: torch.Tensor, cfg: LossConfig,
-               seg_logits: torch.Tensor | None = None, seg_truth: torch.Tensor | None = None) -> LossParts:
-    """Pose loss plus ``aux_seg_weight`` times the segmentation loss (when logits are given)."""
+               seg_logits: torch.Tensor | None = None, seg_truth: torch.Tensor | None = None,
+               attn: torch.Tensor | None = None) -> LossParts:
+    """Pose loss plus ``aux_seg_weight`` times the segmentation loss (when logits are given)
+    plus ``aux_attn_weight`` times ``attn``, the attention loss already computed
+    (:func:`bevloc_model.network.attn_target.attention_loss`)."""
     pose, x, y, yaw = pose_loss(delta, target, scale, cfg)
-    seg = torch.zeros((), device=pose.device)
-    total = pose
+    zero = torch.zeros((), device=pose.device)
+    seg, attn_term, total = zero, zero, pose
     if seg_logits is not None and seg_truth is not None and cfg.aux_seg_weight > 0:
         seg = seg_loss(seg_logits, seg_truth)
-        total = pose + cfg.aux_seg_weight * seg
-    return LossParts(total, pose, x, y, yaw, seg)
+        total = total + cfg.aux_seg_weight * seg
+    if attn is not None and cfg.aux_attn_weight > 0:
+        attn_term = attn.float()
+        total = total + cfg.aux_attn_weight * attn_term
+    return LossParts(total, pose, x, y, yaw, seg, attn_term)

@@ -44,6 +44,7 @@ from .config import (ConfigError, ModelConfig, TrainConfig, load_train_config, m
 from .data import BevlocDataset, DatasetError, PairSampler, all_pairs, collate
 from .inference import PairView, forward_batch, loader, predict, to_device
 from .loss import total_loss
+from .network.attn_target import attention_loss, attention_target
 from .metrics import report
 from .network import BevLocator, build_model
 from .network.aux import resample_truth
@@ -174,9 +175,14 @@ class Trainer:
         self.model: BevLocator = build_model(mcfg).to(device)
         if init_from is not None:
             src, _ = load_model(init_from, device)
-            if to_dict(src.cfg) != to_dict(mcfg):
-                raise TrainError(f"--init-from {init_from}: its model config differs from {tcfg.model_config}")
-            self.model.load_state_dict(src.state_dict())
+            # Weights carry over whenever every tensor has the same name and shape: a config
+            # change that adds no parameter (e.g. the positional code) keeps the trained trunk.
+            have, want = src.state_dict(), self.model.state_dict()
+            bad = sorted(set(have) ^ set(want)) or [k for k in want if have[k].shape != want[k].shape]
+            if bad:
+                raise TrainError(f"--init-from {init_from}: its weights do not fit {tcfg.model_config} "
+                                 f"(first mismatch: {bad[0]})")
+            self.model.load_state_dict(have)
         self.ddp: torch.nn.Module = self.model
         if d.world > 1:
             unused = mcfg.aux.seg and tcfg.loss.aux_seg_weight <= 0  # seg head present but idle
@@ -331,10 +337,19 @@ class Trainer:
                 raise
             t0 = time.monotonic()
             batch = to_device(batch, self.device)
-            with_aux = self.mcfg.aux.seg and self.tcfg.loss.aux_seg_weight > 0
+            lc = self.tcfg.loss
+            with_seg = self.mcfg.aux.seg and lc.aux_seg_weight > 0
+            with_aux = with_seg or lc.aux_attn_weight > 0
             out = forward_batch(self.ddp, batch, r.bf16, with_aux=with_aux)
-            truth = resample_truth(batch["bev_truth"], self.mcfg.bev) if with_aux else None
-            parts = total_loss(out.delta, batch["target"], self.scale, self.tcfg.loss, out.seg_logits, truth)
+            truth = resample_truth(batch["bev_truth"], self.mcfg.bev) if with_seg else None
+            attn = None
+            if lc.aux_attn_weight > 0 and out.cross_attn:
+                head = self.model.head
+                tgt, valid = attention_target(batch["map"], batch["vector_mask"], batch["element_mask"],
+                                              batch["target"], self.mcfg.bev, head.token_hw, head.token_stride)
+                attn = attention_loss(out.cross_attn, tgt, valid)
+            parts = total_loss(out.delta, batch["target"], self.scale, lc, out.seg_logits if with_seg else None,
+                               truth, attn)
             self.opt.zero_grad(set_to_none=True)
             parts.total.backward()
             gnorm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.tcfg.optim.grad_clip)
@@ -346,7 +361,8 @@ class Trainer:
             self.train_seconds += time.monotonic() - t0
             window_n += self.batch * self.d.world
             for k, v in (("loss", parts.total), ("pose", parts.pose), ("x", parts.x), ("y", parts.y),
-                         ("yaw", parts.yaw), ("seg", parts.seg), ("gnorm", gnorm)):
+                         ("yaw", parts.yaw), ("seg", parts.seg), ("attn", parts.attn),
+                         ("gnorm", gnorm)):
                 acc[k] = acc.get(k, 0.0) + float(v.detach())
             acc["n"] = acc.get("n", 0.0) + 1
             bar.update(1)

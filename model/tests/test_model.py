@@ -22,7 +22,7 @@ def _batch_inputs(model, b: int, seed: int = 0):
 
 def test_edge_shapes(edge_cfg) -> None:
     model = build_model(edge_cfg)
-    assert model.feat_hw == (8, 20) and model.head.token_hw == (15, 8)
+    assert model.feat_hw == (8, 20) and model.head.token_hw == (30, 15)
     out = model(*_batch_inputs(model, 2), with_aux=True)
     assert out.delta.shape == (2, 3) and out.raw.shape == (2, 3)
     assert out.seg_logits.shape == (2, 7, 120, 60)

@@ -21,9 +21,9 @@ from ..warp import WarpSpec, WarpTables, warp_tables_torch
 from .aux import SegHead
 from .map_encoder import MapEncoder
 from .pose_decoder import PoseDecoder
-from .posenc import PositionalEmbedding
+from .posenc import MapQueryPosition, PositionalEmbedding
 from .reduction import ReductionCNN
-from .transformer import CrossModalTransformer
+from .transformer import CrossModalTransformer, cross_attention, keep_cross_attention
 from .trunk import Trunk
 from .view import ViewFusion, ViewRelation
 
@@ -38,6 +38,7 @@ class HeadOutput(NamedTuple):
     delta: torch.Tensor  # [B, 3] metres, metres, radians
     raw: torch.Tensor  # [B, 3] in target-range units
     seg_logits: torch.Tensor | None  # [B, classes, rows, cols] or None
+    cross_attn: list[torch.Tensor] | None = None  # per decoder layer [B, h, E, N] (with_aux)
 
 
 class Head(nn.Module):
@@ -52,9 +53,12 @@ class Head(nn.Module):
         self.vfm = ViewFusion(n, cfg.bev.rows, cfg.bev.cols)
         self.reduction = ReductionCNN(ch, cfg.reduction, d)
         halvings = 1 + sum(1 for s in cfg.reduction.strides if s == 2)
+        self.token_stride = 2 ** halvings  # BEV cells per token (token i centred on cell stride * i)
         self.token_hw = (_halve(cfg.bev.rows, halvings), _halve(cfg.bev.cols, halvings))
         self.pos = PositionalEmbedding(cfg.transformer.pos_embedding, *self.token_hw, d)
         self.map_encoder = MapEncoder(cfg.map_attrs, cfg.map_encoder, d)
+        self.query_pos = (MapQueryPosition(cfg.bev, self.token_hw, self.token_stride, d)
+                          if cfg.transformer.query_pos else None)
         self.transformer = CrossModalTransformer(cfg.transformer)
         self.pose = PoseDecoder(d, cfg.pose_decoder.hidden, cfg.target_scale())
         self.seg = SegHead(ch, cfg.aux.seg_classes) if cfg.aux.seg else None
@@ -66,9 +70,18 @@ class Head(nn.Module):
         r = self.reduction(bev)
         tokens = r.reshape(-1, r.shape[1], self.token_hw[0] * self.token_hw[1]).transpose(1, 2)  # [B, N, d]
         queries = self.map_encoder(m, element_mask, vector_mask)
-        q = self.transformer(tokens, self.pos(), queries, element_mask)
+        qpos = None
+        if self.query_pos is not None:
+            # The element's position enters the query's content too, so the decoder's output
+            # holds both where the element is mapped and where its evidence was read.
+            qpos = self.query_pos(m, vector_mask) * element_mask.unsqueeze(-1)
+            queries = queries + qpos
+        keep_cross_attention(self.transformer, with_aux)
+        q = self.transformer(tokens, self.pos(), queries, element_mask, qpos)
+        attn = cross_attention(self.transformer) if with_aux else None
+        keep_cross_attention(self.transformer, False)
         raw = self.pose(q, element_mask)
-        return HeadOutput(raw * self.pose.scale, raw, seg)
+        return HeadOutput(raw * self.pose.scale, raw, seg, attn)
 
     def forward(self, *args: torch.Tensor) -> torch.Tensor:
         """(feat_0 .. feat_{n-1}, warp_index, warp_weight, coverage, map, element_mask,

@@ -37,6 +37,10 @@ class Attention(nn.Module):
         self.o = nn.Linear(d, d)
         self.drop = nn.Dropout(dropout)
         self.scale = 1.0 / math.sqrt(self.dh)
+        # Training only: keep the attention probabilities of the last call for the auxiliary
+        # attention loss (network/attn_target.py). Off in export, so the graph is unchanged.
+        self.keep_probs = False
+        self.probs: torch.Tensor | None = None
 
     def _split(self, x: torch.Tensor) -> torch.Tensor:
         b, n, _ = x.shape
@@ -52,7 +56,9 @@ class Attention(nn.Module):
         s = torch.matmul(qh, kh.transpose(2, 3))  # [B, h, Nq, Nk]
         if key_bias is not None:
             s = s + key_bias
-        p = self.drop(torch.softmax(s, dim=-1))
+        p = torch.softmax(s, dim=-1)
+        self.probs = p if self.keep_probs else None
+        p = self.drop(p)
         o = torch.matmul(p, vh).transpose(1, 2).reshape(b, nq, d)
         return self.o(o)
 
@@ -119,14 +125,31 @@ class DecoderLayer(nn.Module):
         self.s2 = _Sub(d, cfg.norm_first, cfg.dropout)
         self.s3 = _Sub(d, cfg.norm_first, cfg.dropout)
 
-    def forward(self, q: torch.Tensor, mem: torch.Tensor, pos: torch.Tensor, key_bias: torch.Tensor) -> torch.Tensor:
+    def forward(self, q: torch.Tensor, mem: torch.Tensor, pos: torch.Tensor, key_bias: torch.Tensor,
+                qpos: torch.Tensor | None = None) -> torch.Tensor:
+        """``qpos`` [B, E, d]: the queries' own positions (DETR's query_pos), added to the
+        query and key of the self-attention and to the query of the cross-attention."""
         h = self.s1.pre(q)
-        q = self.s1.post(q, self.self_attn(h, h, h, key_bias))
+        hp = h if qpos is None else h + qpos
+        q = self.s1.post(q, self.self_attn(hp, hp, h, key_bias))
         h = self.s2.pre(q)
+        hp = h if qpos is None else h + qpos
         key = mem + pos
         value = key if self.pe_in_value else mem
-        q = self.s2.post(q, self.cross_attn(h, key, value))
+        q = self.s2.post(q, self.cross_attn(hp, key, value))
         return self.s3.post(q, self.ffn(self.s3.pre(q)))
+
+
+def keep_cross_attention(t: "CrossModalTransformer", on: bool) -> None:
+    """Switch the decoder's cross-attention modules to keep (or drop) their probabilities."""
+    for layer in t.decoder:
+        layer.cross_attn.keep_probs = on
+        layer.cross_attn.probs = None
+
+
+def cross_attention(t: "CrossModalTransformer") -> list[torch.Tensor]:
+    """The probabilities [B, h, E, N] each decoder layer kept on the last forward."""
+    return [layer.cross_attn.probs for layer in t.decoder if layer.cross_attn.probs is not None]
 
 
 class CrossModalTransformer(nn.Module):
@@ -142,7 +165,7 @@ class CrossModalTransformer(nn.Module):
         self.dec_norm = nn.LayerNorm(cfg.d_model) if cfg.norm_first else None
 
     def forward(self, tokens: torch.Tensor, pos: torch.Tensor, queries: torch.Tensor,
-                element_mask: torch.Tensor) -> torch.Tensor:
+                element_mask: torch.Tensor, qpos: torch.Tensor | None = None) -> torch.Tensor:
         mem = tokens
         for layer in self.encoder:
             mem = layer(mem, pos)
@@ -151,7 +174,7 @@ class CrossModalTransformer(nn.Module):
         key_bias = ((element_mask - 1.0) * MASK_BIAS)[:, None, None, :]
         q = queries
         for layer in self.decoder:
-            q = layer(q, mem, pos, key_bias)
+            q = layer(q, mem, pos, key_bias, qpos)
         if self.dec_norm is not None:
             q = self.dec_norm(q)
         return q

@@ -1,0 +1,143 @@
+"""Check the committed model artifacts with onnxruntime alone (no torch): CI runs this.
+
+    python3 model/scripts/check_artifacts.py [model/artifacts]
+
+For every variant folder (one holding ``manifest.json``) under the given root:
+1. every file the manifest lists exists and has the recorded sha256 and size;
+2. the graphs' input and output names, shapes and dtypes, as onnxruntime reads them, are the
+   manifest's;
+3. the golden vectors replay: the trunk on each golden camera image gives the golden features,
+   and the head on the golden features, warp tables and map gives the golden delta, within the
+   variant's tolerance (f32: 1e-4 on delta, as the export's parity gate; int8: 1e-3, since
+   onnxruntime's int8 kernels may round differently on another CPU's instruction set);
+4. every metric the manifest records names the command that measured it.
+Exit status 0 when all pass, 1 with one line per failure otherwise.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from safetensors.numpy import load_file
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # bevloc_model.onnx_runner: numpy + onnxruntime only
+from bevloc_model.onnx_runner import (HEAD_OUTPUT, TRUNK_INPUT, TRUNK_OUTPUT, OnnxPair,  # noqa: E402
+                                      feature_name)
+
+DELTA_TOL = {"f32": 1e-4}
+DELTA_TOL_INT8 = 1e-3
+FEATURE_TOL = {"f32": 1e-4}
+FEATURE_TOL_INT8 = 1e-2
+
+_ORT_DTYPES = {"tensor(float)": "float32", "tensor(int64)": "int64", "tensor(uint8)": "uint8",
+               "tensor(double)": "float64", "tensor(int32)": "int32"}
+
+
+def sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def check_files(folder: Path, man: dict[str, Any]) -> list[str]:
+    errs = []
+    listed = [(role, f["file"], f["sha256"], f.get("bytes")) for role, f in man["files"].items()]
+    if man.get("golden"):
+        listed.append(("golden", man["golden"]["file"], man["golden"]["sha256"], None))
+    for role, name, digest, size in listed:
+        p = folder / name
+        if not p.is_file():
+            errs.append(f"{p}: missing ({role} in manifest.json)")
+            continue
+        if size is not None and p.stat().st_size != size:
+            errs.append(f"{p}: {p.stat().st_size} bytes, manifest.json says {size}")
+        if sha256(p) != digest:
+            errs.append(f"{p}: sha256 differs from manifest.json files.{role}.sha256")
+    return errs
+
+
+def check_io(folder: Path, man: dict[str, Any], pair: OnnxPair) -> list[str]:
+    errs = []
+    for role, sess in (("trunk", pair.trunk), ("head", pair.head)):
+        spec = man["files"][role]
+        for kind, got in (("inputs", sess.get_inputs()), ("outputs", sess.get_outputs())):
+            want = [(v["name"], list(v["shape"]), v["dtype"]) for v in spec[kind]]
+            have = [(v.name, list(v.shape), _ORT_DTYPES.get(v.type, v.type)) for v in got]
+            if want != have:
+                errs.append(f"{folder / spec['file']}: {kind} {have} differ from manifest.json {want}")
+    return errs
+
+
+def check_golden(folder: Path, man: dict[str, Any], pair: OnnxPair) -> tuple[list[str], str]:
+    variant = man["variant"]
+    g = load_file(str(folder / man["golden"]["file"]))
+    n = g["images"].shape[0]
+    dtol = DELTA_TOL.get(variant, DELTA_TOL_INT8)
+    ftol = FEATURE_TOL.get(variant, FEATURE_TOL_INT8)
+    errs = []
+    worst_f, worst_d = 0.0, 0.0
+    for s in range(n):
+        feats = []
+        for c in range(pair.n_cams):
+            f = pair.trunk.run([TRUNK_OUTPUT], {TRUNK_INPUT: pair.trunk_input(g["images"][s, c])})[0]
+            d = float(np.abs(f[0] - g["features"][s, c]).max())
+            worst_f = max(worst_f, d)
+            if d > ftol:
+                errs.append(f"{folder}: golden sample {s} camera {c}: features differ by {d:.3g} > {ftol}")
+            feats.append(g["features"][s, c][None])  # the head is checked on the golden features
+        feeds = {feature_name(c): f for c, f in enumerate(feats)}
+        feeds.update({"warp_index": g["warp_index"][None], "warp_weight": g["warp_weight"][None],
+                      "coverage": g["coverage"][None], "map": g["map"][s][None],
+                      "element_mask": g["element_mask"][s][None], "vector_mask": g["vector_mask"][s][None]})
+        delta = pair.head.run([HEAD_OUTPUT], feeds)[0][0]
+        d = float(np.abs(delta - g["delta"][s]).max())
+        worst_d = max(worst_d, d)
+        if d > dtol:
+            errs.append(f"{folder}: golden sample {s}: delta {delta.tolist()} differs from golden "
+                        f"{g['delta'][s].tolist()} by {d:.3g} > {dtol}")
+    return errs, f"{n} golden samples, max |features diff| {worst_f:.2g}, max |delta diff| {worst_d:.2g}"
+
+
+def check_metrics(folder: Path, man: dict[str, Any]) -> list[str]:
+    errs = []
+    for name, rec in (man.get("metrics") or {}).items():
+        if not rec.get("command"):
+            errs.append(f"{folder}/manifest.json: metrics.{name} has no command")
+    return errs
+
+
+def main(argv: list[str]) -> int:
+    root = Path(argv[0]) if argv else Path(__file__).resolve().parent.parent / "artifacts"
+    folders = sorted(p.parent for p in root.rglob("manifest.json"))
+    if not folders:
+        print(f"error: no manifest.json under {root}", file=sys.stderr)
+        return 1
+    failures: list[str] = []
+    for folder in folders:
+        man = json.loads((folder / "manifest.json").read_text())
+        errs = check_files(folder, man)
+        if errs:
+            failures += errs
+            continue
+        pair = OnnxPair.open(folder, threads=2)
+        errs = check_io(folder, man, pair) + check_metrics(folder, man)
+        summary = "no golden vectors"
+        if man.get("golden"):
+            gerrs, summary = check_golden(folder, man, pair)
+            errs += gerrs
+        failures += errs
+        print(f"{'ok' if not errs else 'FAIL'}: {folder}: hashes, io, {summary}")
+    for f in failures:
+        print(f"error: {f}", file=sys.stderr)
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

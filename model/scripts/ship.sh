@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# From a trained checkpoint to the shipped artifacts, one step per line (model/README.md,
+# "Commands"): export f32 with the parity gate, quantize to int8 (QDQ and QOperator), measure
+# every variant on the held-out Tokyo benchmark through onnxruntime (metrics go into each
+# manifest), and copy the variants to model/artifacts/<name>/.
+#   bash model/scripts/ship.sh CHECKPOINT [NAME] [DATA_DIR]
+# Needs the model venv (torch, onnx, onnxruntime) and the datasets of make_datasets.sh.
+set -euo pipefail
+ckpt="$1"; name="${2:-edge}"; data="${3:-/work/data}"
+cd "$(dirname "$0")/../.."
+exp="runs/ship-$name"
+rm -rf "$exp"; mkdir -p "$exp"
+python -m bevloc_model.export --checkpoint "$ckpt" --data "$data/karlsruhe-val" --out "$exp"
+python -m bevloc_model.quantize --export "$exp" --data "$data/karlsruhe-train" --calib-samples 256
+for v in f32 int8-qdq int8-qop; do
+  python -m bevloc_model.evaluate --onnx "$exp/$v" --data "$data/tokyo-test" \
+      --out "$exp/eval-tokyo-$v" --update-manifest
+done
+dst="model/artifacts/$name"
+rm -rf "$dst"; mkdir -p "$dst"
+for v in f32 int8-qdq int8-qop; do
+  mkdir -p "$dst/$v"
+  cp "$exp/$v"/{trunk.onnx,head.onnx,manifest.json,golden.safetensors} "$dst/$v/"
+  cp "$exp/eval-tokyo-$v"/{metrics.json,metrics.md,error_cdf.png} "$dst/$v/"
+done
+du -sh "$dst"
+python3 model/scripts/check_artifacts.py "$dst"
