@@ -233,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
             from .macs import count
 
             man = build_manifest("f32", tmp, model.cfg, feat_shape, ck, args.checkpoint, index, summary,
-                                 {"macs": count(model.cfg)["macs"]})
+                                 {"macs": count(model.cfg)["macs"], "golden_samples": args.golden_samples})
             write_json(man, tmp / "manifest.json")
             publish(tmp, final)
         print(f"ok: {final} (parity max |d delta| {err:.2e} <= {args.tol:g} over {par['samples']} samples; "

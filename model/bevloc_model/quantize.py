@@ -38,7 +38,9 @@ from .manifest import build_manifest, publish, write_golden, write_json
 from .onnx_runner import OnnxPair, session
 from .warp import WarpSpec, warp_tables_numpy
 
-QUANT_OPS = ["Conv", "MatMul", "Gemm"]
+# No Gemm: QOperator writes a quantized Gemm as QGemm (com.microsoft), which tract cannot
+# read; the only Gemms left unfused are the pose head's two small Linears (about 33k MACs).
+QUANT_OPS = ["Conv", "MatMul"]
 FORMATS = {"qdq": QuantFormat.QDQ, "qop": QuantFormat.QOperator}
 
 
@@ -72,7 +74,10 @@ def head_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], 
 def quantize_one(src: Path, dst: Path, reader: CalibrationDataReader, fmt: QuantFormat) -> None:
     with tempfile.TemporaryDirectory() as tmpd:
         pre = Path(tmpd) / "pre.onnx"
-        quant_pre_process(str(src), str(pre), skip_symbolic_shape=True)
+        # skip_optimization: onnxruntime's optimizer would fuse MatMul + Add into Gemm, which
+        # QOperator then writes as QGemm, a com.microsoft op that tract cannot read
+        # ("Unimplemented(QGemm)"); unfused, they become QLinearMatMul + a float Add.
+        quant_pre_process(str(src), str(pre), skip_symbolic_shape=True, skip_optimization=True)
         quantize_static(str(pre), str(dst), reader, quant_format=fmt, per_channel=True,
                         activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                         op_types_to_quantize=QUANT_OPS, calibrate_method=CalibrationMethod.MinMax,

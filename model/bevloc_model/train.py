@@ -175,14 +175,16 @@ class Trainer:
         self.model: BevLocator = build_model(mcfg).to(device)
         if init_from is not None:
             src, _ = load_model(init_from, device)
-            # Weights carry over whenever every tensor has the same name and shape: a config
-            # change that adds no parameter (e.g. the positional code) keeps the trained trunk.
+            # Weights carry over whenever every tensor of this model exists in the source with
+            # the same shape: a config change that adds no parameter (the positional code)
+            # keeps the trained trunk, and one that drops a module (the encoder ablation)
+            # leaves that module's weights behind.
             have, want = src.state_dict(), self.model.state_dict()
-            bad = sorted(set(have) ^ set(want)) or [k for k in want if have[k].shape != want[k].shape]
+            bad = sorted(k for k in want if k not in have or have[k].shape != want[k].shape)
             if bad:
                 raise TrainError(f"--init-from {init_from}: its weights do not fit {tcfg.model_config} "
                                  f"(first mismatch: {bad[0]})")
-            self.model.load_state_dict(have)
+            self.model.load_state_dict({k: have[k] for k in want})
         self.ddp: torch.nn.Module = self.model
         if d.world > 1:
             unused = mcfg.aux.seg and tcfg.loss.aux_seg_weight <= 0  # seg head present but idle

@@ -93,8 +93,8 @@ def check_golden(folder: Path, man: dict[str, Any], pair: OnnxPair) -> tuple[lis
                 errs.append(f"{folder}: golden sample {s} camera {c}: features differ by {d:.3g} > {ftol}")
             feats.append(g["features"][s, c][None])  # the head is checked on the golden features
         feeds = {feature_name(c): f for c, f in enumerate(feats)}
-        feeds.update({"warp_index": g["warp_index"][None], "warp_weight": g["warp_weight"][None],
-                      "coverage": g["coverage"][None], "map": g["map"][s][None],
+        feeds.update({"warp_index": g["warp_index"][s][None], "warp_weight": g["warp_weight"][s][None],
+                      "coverage": g["coverage"][s][None], "map": g["map"][s][None],
                       "element_mask": g["element_mask"][s][None], "vector_mask": g["vector_mask"][s][None]})
         delta = pair.head.run([HEAD_OUTPUT], feeds)[0][0]
         d = float(np.abs(delta - g["delta"][s]).max())

@@ -2,7 +2,9 @@
 # From a trained checkpoint to the shipped artifacts, one step per line (model/README.md,
 # "Commands"): export f32 with the parity gate, quantize to int8 (QDQ and QOperator), measure
 # every variant on the held-out Tokyo benchmark through onnxruntime (metrics go into each
-# manifest), and copy the variants to model/artifacts/<name>/.
+# manifest), and copy f32 and int8-qop (the format whose int8 ops reach tract's int8 kernels;
+# tract runs QDQ in f32) to model/artifacts/<name>/, with one golden sample each, so that the
+# shipped artifacts stay under 40 MB. int8-qdq stays under runs/, measured.
 #   bash model/scripts/ship.sh CHECKPOINT [NAME] [DATA_DIR]
 # Needs the model venv (torch, onnx, onnxruntime) and the datasets of make_datasets.sh.
 set -euo pipefail
@@ -10,7 +12,7 @@ ckpt="$1"; name="${2:-edge}"; data="${3:-/work/data}"
 cd "$(dirname "$0")/../.."
 exp="runs/ship-$name"
 rm -rf "$exp"; mkdir -p "$exp"
-python -m bevloc_model.export --checkpoint "$ckpt" --data "$data/karlsruhe-val" --out "$exp"
+python -m bevloc_model.export --checkpoint "$ckpt" --data "$data/karlsruhe-val" --out "$exp" --golden-samples 1
 python -m bevloc_model.quantize --export "$exp" --data "$data/karlsruhe-train" --calib-samples 256
 for v in f32 int8-qdq int8-qop; do
   python -m bevloc_model.evaluate --onnx "$exp/$v" --data "$data/tokyo-test" \
@@ -18,7 +20,7 @@ for v in f32 int8-qdq int8-qop; do
 done
 dst="model/artifacts/$name"
 rm -rf "$dst"; mkdir -p "$dst"
-for v in f32 int8-qdq int8-qop; do
+for v in f32 int8-qop; do
   mkdir -p "$dst/$v"
   cp "$exp/$v"/{trunk.onnx,head.onnx,manifest.json,golden.safetensors} "$dst/$v/"
   cp "$exp/eval-tokyo-$v"/{metrics.json,metrics.md,error_cdf.png} "$dst/$v/"

@@ -135,3 +135,17 @@ def test_lr_schedule() -> None:
     assert lr_factor(4, 100, 5, 0.0) == pytest.approx(1.0)
     assert lr_factor(5, 100, 5, 0.0) == pytest.approx(1.0)
     assert lr_factor(99, 100, 5, 0.1) == pytest.approx(0.1, abs=1e-3)
+
+
+def test_init_from_carries_fitting_weights_and_refuses_others(tmp_path: Path, small_data: Path) -> None:
+    """--init-from: a config that drops a module (the encoder ablation) starts from the
+    source's other weights; one that changes a tensor's shape is refused (exit 2 or 1)."""
+    a = _train_toml(tmp_path, small_data, "src")
+    assert train_main(["--config", str(a), "--max-steps", "1"]) == 0
+    src = tmp_path / "runs" / "src" / "last.pt"
+    b = _train_toml(tmp_path, small_data, "noenc")
+    assert train_main(["--config", str(b), "--init-from", str(src), "--max-steps", "0",
+                       "--model-set", "transformer.encoder=false"]) == 0
+    c = _train_toml(tmp_path, small_data, "wider")
+    assert train_main(["--config", str(c), "--init-from", str(src), "--max-steps", "0",
+                       "--model-set", "transformer.ffn=24"]) != 0

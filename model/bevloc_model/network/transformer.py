@@ -140,16 +140,24 @@ class DecoderLayer(nn.Module):
         return self.s3.post(q, self.ffn(self.s3.pre(q)))
 
 
+def _cross_attentions(t: "CrossModalTransformer") -> list[Attention]:
+    out = []
+    for layer in t.decoder:
+        assert isinstance(layer, DecoderLayer)
+        out.append(layer.cross_attn)
+    return out
+
+
 def keep_cross_attention(t: "CrossModalTransformer", on: bool) -> None:
     """Switch the decoder's cross-attention modules to keep (or drop) their probabilities."""
-    for layer in t.decoder:
-        layer.cross_attn.keep_probs = on
-        layer.cross_attn.probs = None
+    for a in _cross_attentions(t):
+        a.keep_probs = on
+        a.probs = None
 
 
 def cross_attention(t: "CrossModalTransformer") -> list[torch.Tensor]:
     """The probabilities [B, h, E, N] each decoder layer kept on the last forward."""
-    return [layer.cross_attn.probs for layer in t.decoder if layer.cross_attn.probs is not None]
+    return [a.probs for a in _cross_attentions(t) if a.probs is not None]
 
 
 class CrossModalTransformer(nn.Module):
