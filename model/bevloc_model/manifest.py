@@ -11,7 +11,6 @@ that measured them (``evaluate --update-manifest`` adds those).
 from __future__ import annotations
 
 import collections
-import hashlib
 import json
 import shlex
 import sys
@@ -24,19 +23,12 @@ import onnx
 from safetensors.numpy import save_file
 
 from .config import ModelConfig, to_dict
+from .digest import sha256
 
 MANIFEST_FORMAT = "bevloc-model-manifest"
 MANIFEST_VERSION = 1
 
 _ONNX_DTYPES = {1: "float32", 2: "uint8", 3: "int8", 6: "int32", 7: "int64", 10: "float16", 11: "float64", 16: "bfloat16"}
-
-
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def graph_io(path: Path) -> dict[str, Any]:

@@ -16,7 +16,6 @@ Exit status 0 when all pass, 1 with one line per failure otherwise.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import sys
 from pathlib import Path
@@ -25,7 +24,8 @@ from typing import Any
 import numpy as np
 from safetensors.numpy import load_file
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # bevloc_model.onnx_runner: numpy + onnxruntime only
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # onnx_runner, digest: numpy + onnxruntime only
+from bevloc_model.digest import sha256  # noqa: E402
 from bevloc_model.onnx_runner import (HEAD_OUTPUT, TRUNK_INPUT, TRUNK_OUTPUT, OnnxPair,  # noqa: E402
                                       feature_name)
 
@@ -36,14 +36,6 @@ FEATURE_TOL_INT8 = 1e-2
 
 _ORT_DTYPES = {"tensor(float)": "float32", "tensor(int64)": "int64", "tensor(uint8)": "uint8",
                "tensor(double)": "float64", "tensor(int32)": "int32"}
-
-
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def check_files(folder: Path, man: dict[str, Any]) -> list[str]:
