@@ -11,7 +11,8 @@ dataset: each camera image for the trunk, and the head's real inputs (the f32 tr
 the sample's warp tables and map) for the head. Weights are int8 per channel, activations
 uint8 per tensor.
 
-Only Conv, MatMul and Gemm are quantized. Everything else (the Gather warp, LayerNorm,
+Only Conv and weight MatMuls are quantized (see ``activation_matmuls`` and ``QUANT_OPS`` for
+why not the attention MatMuls and Gemm). Everything else (the Gather warp, LayerNorm,
 Softmax, the masks, the additive key-padding bias) stays float, so no -1e4 mask value ever
 reaches a quantized tensor (a -1e9 mask in a quantized op wrecked calibration in the
 prototype). Note from the facts: tract runs QDQ graphs in f32 (with extra passes) while
@@ -41,6 +42,20 @@ from .warp import WarpSpec, warp_tables_numpy
 # No Gemm: QOperator writes a quantized Gemm as QGemm (com.microsoft), which tract cannot
 # read; the only Gemms left unfused are the pose head's two small Linears (about 33k MACs).
 QUANT_OPS = ["Conv", "MatMul"]
+
+
+def activation_matmuls(path: Path) -> list[str]:
+    """MatMul nodes whose two inputs are both activations (attention scores and attention times
+    values). They stay float: quantizing them puts a QuantizeLinear on the softmax output, which
+    tract 0.23.10 fuses into its quantized softmax and then computes wrongly for uint8 (every
+    probability saturated to 255 on the golden sample, delta off by 0.38 m, while onnxruntime
+    and a lone QLinearMatMul agree bit for bit). They hold no weights, so nothing is lost in size.
+    """
+    import onnx
+
+    g = onnx.load(str(path), load_external_data=False).graph
+    consts = {i.name for i in g.initializer} | {o for n in g.node if n.op_type == "Constant" for o in n.output}
+    return [n.name for n in g.node if n.op_type == "MatMul" and not any(i in consts for i in n.input)]
 FORMATS = {"qdq": QuantFormat.QDQ, "qop": QuantFormat.QOperator}
 
 
@@ -72,6 +87,7 @@ def head_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], 
 
 
 def quantize_one(src: Path, dst: Path, reader: CalibrationDataReader, fmt: QuantFormat) -> None:
+    exclude = activation_matmuls(src)
     with tempfile.TemporaryDirectory() as tmpd:
         pre = Path(tmpd) / "pre.onnx"
         # skip_optimization: onnxruntime's optimizer would fuse MatMul + Add into Gemm, which
@@ -80,7 +96,8 @@ def quantize_one(src: Path, dst: Path, reader: CalibrationDataReader, fmt: Quant
         quant_pre_process(str(src), str(pre), skip_symbolic_shape=True, skip_optimization=True)
         quantize_static(str(pre), str(dst), reader, quant_format=fmt, per_channel=True,
                         activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-                        op_types_to_quantize=QUANT_OPS, calibrate_method=CalibrationMethod.MinMax,
+                        op_types_to_quantize=QUANT_OPS, nodes_to_exclude=exclude,
+                        calibrate_method=CalibrationMethod.MinMax,
                         extra_options={"ActivationSymmetric": False})
 
 

@@ -1,0 +1,470 @@
+//! Opening a model bundle folder: manifest, hashes, graph interfaces, then tract plans.
+//!
+//! Everything is checked before the first frame, in the order that gives the clearest
+//! message: the manifest's own fields, then each file's size and SHA-256 (a changed file is
+//! named before tract ever parses it), then the graph's inputs and outputs against the
+//! manifest, and last tract's typing and optimization with the manifest's concrete shapes.
+
+use std::fs::File;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use sha2::{Digest, Sha256};
+use tract_onnx::prelude::*;
+use tract_onnx::tract_hir::infer::Factoid;
+
+use crate::error::BundleError;
+use crate::manifest::{FORMAT, GraphFile, Manifest, TensorSpec, VERSION};
+
+/// The manifest's name inside a bundle folder.
+pub const MANIFEST_FILE: &str = "manifest.json";
+
+/// The trunk's input and output names.
+pub const TRUNK_INPUT: &str = "image";
+pub const TRUNK_OUTPUT: &str = "features";
+/// The head's non-feature inputs, in the order the engine feeds them after `feat_k`.
+pub const HEAD_TABLE_INPUTS: [&str; 3] = ["warp_index", "warp_weight", "coverage"];
+pub const HEAD_MAP_INPUTS: [&str; 3] = ["map", "element_mask", "vector_mask"];
+pub const HEAD_OUTPUT: &str = "delta";
+
+/// Most cameras a bundle may declare (the engine keeps per-camera state in fixed arrays).
+pub const MAX_CAMS: usize = 8;
+
+/// The name of camera `k`'s feature input of the head.
+pub fn feature_input(k: usize) -> String {
+    format!("feat_{k}")
+}
+
+/// A runnable, optimized tract graph.
+pub type Plan = Arc<TypedRunnableModel>;
+
+/// A checked bundle with its two plans.
+#[derive(Debug, Clone)]
+pub struct Bundle {
+    pub dir: PathBuf,
+    pub manifest: Manifest,
+    pub trunk: Plan,
+    pub head: Plan,
+    /// Head input positions, in the engine's feed order (`feat_0..`, tables, map inputs).
+    pub head_order: Vec<usize>,
+    /// Wall time of [`Bundle::open`], milliseconds (hashing, parsing, optimizing).
+    pub load_ms: f64,
+}
+
+impl Bundle {
+    /// Opens and checks the bundle in `dir` (a folder holding `manifest.json`).
+    pub fn open(dir: &Path) -> Result<Bundle, BundleError> {
+        let started = Instant::now();
+        let manifest_path = dir.join(MANIFEST_FILE);
+        let text = std::fs::read_to_string(&manifest_path).map_err(|source| BundleError::Io {
+            path: manifest_path.clone(),
+            source,
+        })?;
+        let manifest: Manifest =
+            serde_json::from_str(&text).map_err(|e| BundleError::ManifestSyntax {
+                path: manifest_path.clone(),
+                reason: e.to_string(),
+            })?;
+        check_manifest(&manifest, &manifest_path)?;
+        let trunk_path = dir.join(&manifest.files.trunk.file);
+        let head_path = dir.join(&manifest.files.head.file);
+        check_file(&trunk_path, &manifest.files.trunk, "files.trunk")?;
+        check_file(&head_path, &manifest.files.head, "files.head")?;
+        let (trunk, _) = load_graph(&trunk_path, &manifest.files.trunk, "files.trunk")?;
+        let (head, head_inputs) = load_graph(&head_path, &manifest.files.head, "files.head")?;
+        let wanted: Vec<String> = (0..manifest.n_cams)
+            .map(feature_input)
+            .chain(HEAD_TABLE_INPUTS.iter().map(|s| s.to_string()))
+            .chain(HEAD_MAP_INPUTS.iter().map(|s| s.to_string()))
+            .collect();
+        let head_order = wanted
+            .iter()
+            .map(|w| {
+                head_inputs
+                    .iter()
+                    .position(|n| n == w)
+                    .ok_or_else(|| BundleError::GraphInterface {
+                        path: head_path.clone(),
+                        what: "inputs",
+                        field: "files.head.inputs".into(),
+                        expected: format!("an input named {w}"),
+                        actual: format!("{head_inputs:?}"),
+                    })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let load_ms = started.elapsed().as_secs_f64() * 1e3;
+        log::info!(
+            "model {} ({}) from {}: loaded and checked in {load_ms:.0} ms",
+            manifest.model,
+            manifest.variant,
+            dir.display()
+        );
+        Ok(Bundle {
+            dir: dir.to_path_buf(),
+            manifest,
+            trunk,
+            head,
+            head_order,
+            load_ms,
+        })
+    }
+
+    /// The trunk's input spec (`[1, H, W, 3]` u8).
+    pub fn trunk_input(&self) -> &TensorSpec {
+        &self.manifest.files.trunk.inputs[0]
+    }
+
+    /// The trunk's output spec (one camera's feature map).
+    pub fn feature_spec(&self) -> &TensorSpec {
+        &self.manifest.files.trunk.outputs[0]
+    }
+
+    /// The spec of a head input by name (checked to exist by [`Bundle::open`]).
+    pub fn head_input(&self, name: &str) -> Option<&TensorSpec> {
+        self.manifest
+            .files
+            .head
+            .inputs
+            .iter()
+            .find(|t| t.name == name)
+    }
+}
+
+fn field_err(path: &Path, field: &str, reason: String) -> BundleError {
+    BundleError::ManifestField {
+        path: path.to_path_buf(),
+        field: field.to_string(),
+        reason,
+    }
+}
+
+/// The manifest's own consistency: format, version, camera count, the trunk and head
+/// interfaces the engine relies on.
+fn check_manifest(m: &Manifest, path: &Path) -> Result<(), BundleError> {
+    if m.format != FORMAT {
+        return Err(field_err(
+            path,
+            "format",
+            format!("expected {FORMAT:?}, found {:?}", m.format),
+        ));
+    }
+    if m.version != VERSION {
+        return Err(field_err(
+            path,
+            "version",
+            format!("this runtime reads version {VERSION}, found {}", m.version),
+        ));
+    }
+    if m.n_cams == 0 || m.n_cams > MAX_CAMS {
+        return Err(field_err(
+            path,
+            "n_cams",
+            format!("expected 1..={MAX_CAMS}, found {}", m.n_cams),
+        ));
+    }
+    if m.rig.cameras.len() != m.n_cams {
+        return Err(field_err(
+            path,
+            "rig.cameras",
+            format!(
+                "{} cameras, but n_cams is {}",
+                m.rig.cameras.len(),
+                m.n_cams
+            ),
+        ));
+    }
+    if m.normalization.layout != "u8_nhwc" {
+        return Err(field_err(
+            path,
+            "normalization.layout",
+            format!(
+                "this runtime feeds u8_nhwc, found {:?}",
+                m.normalization.layout
+            ),
+        ));
+    }
+    let trunk = &m.files.trunk;
+    let [h, w] = m.normalization.image_hw.map(|v| v as usize);
+    expect_io(
+        path,
+        "files.trunk.inputs",
+        &trunk.inputs,
+        &[(TRUNK_INPUT, "uint8", vec![1, h, w, 3])],
+    )?;
+    let Some(features) = trunk.outputs.first().filter(|_| trunk.outputs.len() == 1) else {
+        return Err(field_err(
+            path,
+            "files.trunk.outputs",
+            "expected one output".into(),
+        ));
+    };
+    if features.name != TRUNK_OUTPUT || features.dtype != "float32" {
+        return Err(field_err(
+            path,
+            "files.trunk.outputs[0]",
+            format!(
+                "expected {TRUNK_OUTPUT} float32, found {} {}",
+                features.name, features.dtype
+            ),
+        ));
+    }
+    let cells = m.bev_grid.rows * m.bev_grid.cols;
+    let mut head_wanted: Vec<(String, &str, Vec<usize>)> = (0..m.n_cams)
+        .map(|k| (feature_input(k), "float32", features.shape.clone()))
+        .collect();
+    head_wanted.push(("warp_index".into(), "int64", vec![1, m.n_cams, 4, cells]));
+    head_wanted.push(("warp_weight".into(), "float32", vec![1, m.n_cams, 4, cells]));
+    head_wanted.push(("coverage".into(), "float32", vec![1, cells]));
+    let head = &m.files.head;
+    for (name, dtype, shape) in &head_wanted {
+        let found = head.inputs.iter().find(|t| &t.name == name);
+        match found {
+            Some(t) if t.dtype == *dtype && t.shape == *shape => {}
+            Some(t) => {
+                return Err(field_err(
+                    path,
+                    &format!("files.head.inputs.{name}"),
+                    format!(
+                        "expected {dtype} {shape:?}, found {} {:?}",
+                        t.dtype, t.shape
+                    ),
+                ));
+            }
+            None => {
+                return Err(field_err(
+                    path,
+                    "files.head.inputs",
+                    format!("no input named {name}"),
+                ));
+            }
+        }
+    }
+    for name in HEAD_MAP_INPUTS {
+        if !head
+            .inputs
+            .iter()
+            .any(|t| t.name == name && t.dtype == "float32")
+        {
+            return Err(field_err(
+                path,
+                "files.head.inputs",
+                format!("no float32 input named {name}"),
+            ));
+        }
+    }
+    if head.inputs.len() != head_wanted.len() + HEAD_MAP_INPUTS.len() {
+        return Err(field_err(
+            path,
+            "files.head.inputs",
+            format!(
+                "expected {} inputs, found {}",
+                head_wanted.len() + HEAD_MAP_INPUTS.len(),
+                head.inputs.len()
+            ),
+        ));
+    }
+    let out_ok = head.outputs.len() == 1
+        && head.outputs[0].name == HEAD_OUTPUT
+        && head.outputs[0].dtype == "float32"
+        && head.outputs[0].shape == [1, 3];
+    if !out_ok {
+        return Err(field_err(
+            path,
+            "files.head.outputs",
+            format!(
+                "expected one float32 {HEAD_OUTPUT} [1, 3], found {:?}",
+                head.outputs
+            ),
+        ));
+    }
+    Ok(())
+}
+
+fn expect_io(
+    path: &Path,
+    field: &str,
+    found: &[TensorSpec],
+    wanted: &[(&str, &str, Vec<usize>)],
+) -> Result<(), BundleError> {
+    let ok = found.len() == wanted.len()
+        && found
+            .iter()
+            .zip(wanted)
+            .all(|(t, (n, d, s))| t.name == *n && t.dtype == *d && t.shape == *s);
+    if ok {
+        Ok(())
+    } else {
+        Err(field_err(
+            path,
+            field,
+            format!("expected {wanted:?}, found {found:?}"),
+        ))
+    }
+}
+
+/// Size and SHA-256 of a graph file against its manifest entry.
+fn check_file(path: &Path, entry: &GraphFile, field: &str) -> Result<(), BundleError> {
+    let io = |source| BundleError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut file = File::open(path).map_err(io)?;
+    let bytes = file.metadata().map_err(io)?.len();
+    if bytes != entry.bytes {
+        return Err(BundleError::Mismatch {
+            path: path.to_path_buf(),
+            field: format!("{field}.bytes"),
+            expected: entry.bytes.to_string(),
+            actual: bytes.to_string(),
+        });
+    }
+    let mut hasher = Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = file.read(&mut buf).map_err(io)?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+    }
+    let actual: String = hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    if actual != entry.sha256.to_ascii_lowercase() {
+        return Err(BundleError::Mismatch {
+            path: path.to_path_buf(),
+            field: format!("{field}.sha256"),
+            expected: entry.sha256.clone(),
+            actual,
+        });
+    }
+    Ok(())
+}
+
+fn datum_type(dtype: &str) -> Option<DatumType> {
+    match dtype {
+        "uint8" => Some(DatumType::U8),
+        "int64" => Some(DatumType::I64),
+        "float32" => Some(DatumType::F32),
+        _ => None,
+    }
+}
+
+fn describe_fact(fact: &InferenceFact) -> String {
+    format!("{fact:?}")
+}
+
+/// Loads an ONNX graph, checks its declared interface against the manifest entry, fixes the
+/// input shapes to the manifest's and optimizes it. Returns the plan and its input names in
+/// graph order.
+fn load_graph(
+    path: &Path,
+    entry: &GraphFile,
+    field: &str,
+) -> Result<(Plan, Vec<String>), BundleError> {
+    let tract_err = |stage: &'static str| {
+        move |e: TractError| BundleError::Tract {
+            path: path.to_path_buf(),
+            stage,
+            reason: format!("{e:#}"),
+        }
+    };
+    let mut model = tract_onnx::onnx()
+        .model_for_path(path)
+        .map_err(tract_err("parse"))?;
+    let input_names: Vec<String> = model
+        .input_outlets()
+        .map_err(tract_err("read the inputs of"))?
+        .iter()
+        .map(|o| model.node(o.node).name.clone())
+        .collect();
+    let interface =
+        |what: &'static str, expected: String, actual: String| BundleError::GraphInterface {
+            path: path.to_path_buf(),
+            what,
+            field: format!("{field}.{what}"),
+            expected,
+            actual,
+        };
+    let manifest_inputs: Vec<&str> = entry.inputs.iter().map(|t| t.name.as_str()).collect();
+    if input_names != manifest_inputs {
+        return Err(interface(
+            "inputs",
+            format!("{manifest_inputs:?}"),
+            format!("{input_names:?}"),
+        ));
+    }
+    for (i, spec) in entry.inputs.iter().enumerate() {
+        let dt = datum_type(&spec.dtype).ok_or_else(|| BundleError::ManifestField {
+            path: path.to_path_buf(),
+            field: format!("{field}.inputs[{i}].dtype"),
+            reason: format!("unsupported dtype {:?}", spec.dtype),
+        })?;
+        let declared = model
+            .input_fact(i)
+            .map_err(tract_err("read the inputs of"))?
+            .clone();
+        let wanted = InferenceFact::dt_shape(dt, spec.shape.clone());
+        // The graph's declared type must agree with the manifest wherever the graph says
+        // anything; unify fails on a differing dtype or a differing concrete dimension.
+        let mut merged = declared.clone();
+        if merged.unify_with(&wanted).is_err() {
+            return Err(interface(
+                "inputs",
+                format!("{} {} {:?}", spec.name, spec.dtype, spec.shape),
+                describe_fact(&declared),
+            ));
+        }
+        model
+            .set_input_fact(i, wanted)
+            .map_err(tract_err("type the inputs of"))?;
+    }
+    let output_names: Vec<String> = model
+        .output_outlets()
+        .map_err(tract_err("read the outputs of"))?
+        .iter()
+        .map(|o| {
+            model
+                .outlet_label(*o)
+                .map(str::to_string)
+                .unwrap_or_else(|| model.node(o.node).name.clone())
+        })
+        .collect();
+    let manifest_outputs: Vec<&str> = entry.outputs.iter().map(|t| t.name.as_str()).collect();
+    if output_names != manifest_outputs {
+        return Err(interface(
+            "outputs",
+            format!("{manifest_outputs:?}"),
+            format!("{output_names:?}"),
+        ));
+    }
+    let typed = model.into_typed().map_err(tract_err("type"))?;
+    for (o, spec) in typed
+        .output_outlets()
+        .map_err(tract_err("read the outputs of"))?
+        .to_vec()
+        .iter()
+        .zip(&entry.outputs)
+    {
+        let fact = typed.outlet_fact(*o).map_err(tract_err("type"))?;
+        let shape: Option<Vec<usize>> = fact.shape.as_concrete().map(|s| s.to_vec());
+        let dt_ok = datum_type(&spec.dtype) == Some(fact.datum_type);
+        if !dt_ok || shape.as_deref() != Some(spec.shape.as_slice()) {
+            return Err(interface(
+                "outputs",
+                format!("{} {} {:?}", spec.name, spec.dtype, spec.shape),
+                format!("{:?} {:?}", fact.datum_type, shape),
+            ));
+        }
+    }
+    let plan = typed
+        .into_optimized()
+        .map_err(tract_err("optimize"))?
+        .into_runnable()
+        .map_err(tract_err("plan"))?;
+    Ok((plan, input_names))
+}

@@ -1,0 +1,153 @@
+//! `manifest.json` of a model bundle: the fields the runtime relies on.
+//!
+//! The exporter (`model/bevloc_model/manifest.py`) writes more than this (training config,
+//! metrics, MACs); those are kept as raw JSON in [`Manifest::metrics`] or ignored, so that a
+//! newer exporter adding fields does not break an older runtime. Every field below is checked
+//! against the graphs or used to build the runtime's tables.
+
+use serde::Deserialize;
+
+/// The `format` string of every bevloc manifest.
+pub const FORMAT: &str = "bevloc-model-manifest";
+/// The manifest version this runtime reads.
+pub const VERSION: u32 = 1;
+
+/// One tensor of a graph's interface.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+pub struct TensorSpec {
+    pub name: String,
+    /// numpy's dtype name: `uint8`, `int64`, `float32`.
+    pub dtype: String,
+    pub shape: Vec<usize>,
+}
+
+impl TensorSpec {
+    /// Number of elements of the shape.
+    pub fn len(&self) -> usize {
+        self.shape.iter().product()
+    }
+
+    /// True for a shape with a zero dimension.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// One ONNX file of the bundle.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct GraphFile {
+    /// File name, relative to the bundle folder.
+    pub file: String,
+    /// Lower-case hex SHA-256 of the file.
+    pub sha256: String,
+    pub bytes: u64,
+    pub inputs: Vec<TensorSpec>,
+    pub outputs: Vec<TensorSpec>,
+}
+
+/// The two graphs.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct Files {
+    /// Per camera: u8 image in, feature map out.
+    pub trunk: GraphFile,
+    /// All cameras' features, warp tables and the map in; the pose offset out.
+    pub head: GraphFile,
+}
+
+/// A file referenced by hash (the golden vectors).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct FileRef {
+    pub file: String,
+    pub sha256: String,
+}
+
+/// The crop and resize that made the model's input from a native camera frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+pub struct PreprocessFields {
+    pub crop_x: u32,
+    pub crop_y: u32,
+    pub crop_w: u32,
+    pub crop_h: u32,
+    pub out_w: u32,
+    pub out_h: u32,
+}
+
+/// How images enter the trunk.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct Normalization {
+    /// `u8_nhwc`: the trunk takes raw RGB bytes and normalizes inside the graph.
+    pub layout: String,
+    pub mean: [f64; 3],
+    pub std: [f64; 3],
+    /// Model input (height, width).
+    pub image_hw: [u32; 2],
+    pub preprocess: PreprocessFields,
+}
+
+/// The ego BEV grid of the head (the rows and columns of the warp tables).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+pub struct BevGrid {
+    pub x_min: f64,
+    pub x_max: f64,
+    pub y_min: f64,
+    pub y_max: f64,
+    pub cell_m: f64,
+    pub rows: usize,
+    pub cols: usize,
+}
+
+/// Each camera's top-view grid.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+pub struct Topview {
+    pub depth_m: f64,
+    pub half_width_m: f64,
+    pub cell_m: f64,
+    pub wedge_slope: f64,
+}
+
+/// The warp tables the head expects.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct Warp {
+    pub topview: Topview,
+}
+
+/// The rig the model was trained with (its cameras in the order of `feat_k`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct RigRef {
+    pub name: String,
+    pub cameras: Vec<RigCamera>,
+}
+
+/// One camera of [`RigRef`]; only its name is checked (the order of the head's inputs).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct RigCamera {
+    pub name: String,
+}
+
+/// The head's output.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct Output {
+    pub name: String,
+    pub shape: Vec<usize>,
+}
+
+/// The manifest fields the runtime uses.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct Manifest {
+    pub format: String,
+    pub version: u32,
+    /// `f32`, `int8-qop`, ...
+    pub variant: String,
+    pub model: String,
+    pub n_cams: usize,
+    pub files: Files,
+    pub golden: Option<FileRef>,
+    pub normalization: Normalization,
+    pub bev_grid: BevGrid,
+    pub warp: Warp,
+    pub output: Output,
+    pub rig: RigRef,
+    /// Measured accuracy, as the exporter wrote it (reported, not interpreted).
+    #[serde(default)]
+    pub metrics: serde_json::Value,
+}

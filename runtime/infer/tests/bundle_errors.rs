@@ -1,0 +1,108 @@
+//! A bundle that does not match its manifest is refused before the first frame, with an error
+//! that names the file and the field.
+
+use std::path::{Path, PathBuf};
+
+use bevloc_infer::{Bundle, BundleError};
+
+fn shipped() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../model/artifacts/edge/f32")
+}
+
+/// A copy of the shipped f32 bundle (manifest and graphs) in a temporary folder.
+fn copy() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for f in ["manifest.json", "trunk.onnx", "head.onnx"] {
+        std::fs::copy(shipped().join(f), dir.path().join(f)).unwrap();
+    }
+    dir
+}
+
+fn edit_manifest(dir: &Path, f: impl FnOnce(&mut serde_json::Value)) {
+    let p = dir.join("manifest.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    f(&mut v);
+    std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
+}
+
+#[test]
+fn a_changed_graph_file_is_named_with_the_hash_field() {
+    let dir = copy();
+    let p = dir.path().join("trunk.onnx");
+    let mut bytes = std::fs::read(&p).unwrap();
+    let n = bytes.len();
+    bytes[n / 2] ^= 0x55;
+    std::fs::write(&p, bytes).unwrap();
+    let err = Bundle::open(dir.path()).unwrap_err();
+    assert!(matches!(err, BundleError::Mismatch { .. }), "{err}");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("trunk.onnx") && msg.contains("files.trunk.sha256"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn a_truncated_graph_file_is_named_with_the_size_field() {
+    let dir = copy();
+    let p = dir.path().join("head.onnx");
+    let bytes = std::fs::read(&p).unwrap();
+    std::fs::write(&p, &bytes[..bytes.len() - 10]).unwrap();
+    let msg = Bundle::open(dir.path()).unwrap_err().to_string();
+    assert!(
+        msg.contains("head.onnx") && msg.contains("files.head.bytes"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn a_missing_graph_file_names_its_path() {
+    let dir = copy();
+    std::fs::remove_file(dir.path().join("head.onnx")).unwrap();
+    let err = Bundle::open(dir.path()).unwrap_err();
+    assert!(matches!(err, BundleError::Io { .. }), "{err}");
+    assert!(err.to_string().contains("head.onnx"), "{err}");
+}
+
+#[test]
+fn manifest_fields_the_graphs_contradict_are_named() {
+    // A shape the graph does not have.
+    let dir = copy();
+    edit_manifest(dir.path(), |v| {
+        v["files"]["trunk"]["inputs"][0]["shape"] = serde_json::json!([1, 64, 320, 3]);
+        v["normalization"]["image_hw"] = serde_json::json!([64, 320]);
+    });
+    let msg = Bundle::open(dir.path()).unwrap_err().to_string();
+    assert!(msg.contains("files.trunk.inputs"), "{msg}");
+    // An input name the graph does not have.
+    let dir = copy();
+    edit_manifest(dir.path(), |v| {
+        v["files"]["head"]["inputs"][9]["name"] = "map_tensor".into()
+    });
+    let msg = Bundle::open(dir.path()).unwrap_err().to_string();
+    assert!(msg.contains("files.head.inputs"), "{msg}");
+    // Another format, and a missing field.
+    let dir = copy();
+    edit_manifest(dir.path(), |v| v["format"] = "something-else".into());
+    let msg = Bundle::open(dir.path()).unwrap_err().to_string();
+    assert!(msg.contains("`format`"), "{msg}");
+    let dir = copy();
+    edit_manifest(dir.path(), |v| {
+        v.as_object_mut().unwrap().remove("bev_grid");
+    });
+    let err = Bundle::open(dir.path()).unwrap_err();
+    assert!(
+        matches!(err, BundleError::ManifestSyntax { .. }) && err.to_string().contains("bev_grid"),
+        "{err}"
+    );
+}
+
+#[test]
+fn every_shipped_graph_loads_in_tract() {
+    for v in ["f32", "int8-qop"] {
+        let b = Bundle::open(&shipped().join("..").join(v)).unwrap();
+        assert_eq!(b.manifest.variant, v);
+        assert_eq!(b.head_order.len(), b.manifest.n_cams + 6);
+    }
+}
