@@ -31,6 +31,83 @@ pub enum Command {
     Render(RenderArgs),
     /// Write a training dataset: safetensors shards plus index.json (see model/README.md).
     Dataset(DatasetArgs),
+    /// The main job: drive a simulated route on the bundled map, rig and model; print the
+    /// refined pose, its error and the latency per frame, a summary table, and overlay PNGs of
+    /// the map at the initial and at the refined pose.
+    Demo(DemoArgs),
+    /// Accuracy and latency on simulated frames at random poses, for one or more model
+    /// bundles on the same frames: a markdown table, JSON and an error-CDF PNG.
+    Eval(EvalArgs),
+    /// The live loop from a board profile (TOML): frames from the profile's source, one JSON
+    /// line per pose on stdout.
+    Run(RunArgs),
+}
+
+/// The model bundle folders shipped in the source tree.
+pub const DEFAULT_MODEL: &str = "model/artifacts/edge/f32";
+pub const SHIPPED_MODELS: [&str; 2] = ["model/artifacts/edge/f32", "model/artifacts/edge/int8-qop"];
+/// The bundled map the demo drives on.
+pub const DEFAULT_MAP: &str = "runtime/map/maps/tokyo_tier4/lanelet2_map.osm";
+
+/// `bevloc demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Lanelet2 map (.osm); default: the bundled Tokyo map.
+    #[arg(long, value_name = "PATH")]
+    pub map: Option<PathBuf>,
+    #[command(flatten)]
+    pub rig: RigArg,
+    /// Model bundle folder (manifest.json, trunk.onnx, head.onnx); default: the shipped f32.
+    #[arg(long, value_name = "DIR")]
+    pub model: Option<PathBuf>,
+    /// Frames on the route (1 m apart).
+    #[arg(long, default_value_t = 100)]
+    pub frames: usize,
+    /// Seed of the route, the initial-pose errors and the looks.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// 1 or 2 cores.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Output folder for the overlays and summary.json.
+    #[arg(long, value_name = "DIR", default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Write an overlay every N frames (0: none).
+    #[arg(long, default_value_t = 25)]
+    pub overlay_every: usize,
+}
+
+/// `bevloc eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    #[command(flatten)]
+    pub map: MapArg,
+    #[command(flatten)]
+    pub rig: RigArg,
+    /// Model bundle folder; repeat to compare on the same frames. Default: both shipped
+    /// bundles (f32 and int8-qop).
+    #[arg(long, value_name = "DIR")]
+    pub model: Vec<PathBuf>,
+    /// Frame sets (random poses on the map's lanelets).
+    #[arg(long, default_value_t = 200)]
+    pub frames: usize,
+    /// Seed of the poses, initial-pose errors and looks.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// 1 or 2 cores.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// JSON output file (the CDF PNG goes next to it).
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+}
+
+/// `bevloc run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Board profile (TOML); see board/profiles/.
+    #[arg(long, value_name = "PROFILE")]
+    pub config: PathBuf,
 }
 
 /// The map file argument shared by every subcommand.

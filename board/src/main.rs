@@ -6,9 +6,14 @@
 
 mod cli;
 mod cmd_dataset;
+mod cmd_demo;
+mod cmd_eval;
 mod cmd_map;
 mod cmd_render;
+mod cmd_run;
 mod inputs;
+mod overlay;
+mod session;
 mod topdown;
 
 use std::process::ExitCode;
@@ -66,5 +71,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Map(args) => cmd_map::run(&args),
         Command::Render(args) => cmd_render::run(&args),
         Command::Dataset(args) => cmd_dataset::run(&args),
+        Command::Demo(args) => cmd_demo::run(&args),
+        Command::Eval(args) => cmd_eval::run(&args),
+        Command::Run(args) => cmd_run::run(&args),
     }
 }

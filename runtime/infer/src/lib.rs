@@ -16,4 +16,4 @@ pub use engine::{HeadRunner, HeadTables, MapInputs, TrunkRunner};
 pub use error::{BundleError, InferError};
 pub use manifest::{Manifest, TensorSpec};
 /// tract's value type, in which the trunk hands its features to the head.
-pub use tract_onnx::prelude::TValue;
+pub use tract_onnx::prelude::{TValue, Tensor};

@@ -1,0 +1,151 @@
+//! `bevloc demo`: a simulated route on the bundled map, rig and model, frame by frame.
+
+use anyhow::Context;
+use bevloc_capture::{FrameSet, FrameSource};
+use bevloc_runtime::{SimOptions, SimPath, SimSource, Status, error_in_vehicle, from_xyyaw};
+use bevloc_sim::Perturbation;
+
+use crate::cli::{DEFAULT_MAP, DEFAULT_MODEL, DemoArgs};
+use crate::inputs::{load_map, load_rig};
+use crate::overlay::draw_map;
+use crate::session::{localizer, mae, open_bundle, quantile, tree_path};
+
+/// Frame period of the simulated cameras (10 Hz, the paper's rate), nanoseconds.
+const PERIOD_NS: u64 = 100_000_000;
+
+pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
+    let map_path = args.map.clone().unwrap_or_else(|| tree_path(DEFAULT_MAP));
+    let model_dir = args
+        .model
+        .clone()
+        .unwrap_or_else(|| tree_path(DEFAULT_MODEL));
+    let map = load_map(&map_path)?;
+    let (rig, _) = load_rig(args.rig.rig.as_deref())?;
+    let bundle = open_bundle(&model_dir)?;
+    let mut source = SimSource::new(
+        &map,
+        &rig,
+        SimOptions {
+            seed: args.seed,
+            path: SimPath::Route {
+                frames: args.frames,
+                spacing_m: 1.0,
+            },
+            perturbation: Perturbation::PAPER,
+            period_ns: PERIOD_NS,
+        },
+    )
+    .context("cannot set up the simulated route")?;
+    let mut loc = localizer(&bundle, &rig, &map, source.streams(), args.threads)?;
+    let mut set = FrameSet::new(source.streams())?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    println!(
+        "bevloc demo: {} frames on {}, model {} ({}), {} thread(s)",
+        source.len(),
+        map.name,
+        bundle.manifest.model,
+        bundle.manifest.variant,
+        args.threads
+    );
+    println!(
+        "frame  status        x (m)      y (m)   yaw (deg) | error lon/lat (m), yaw (deg): refined   [initial]         | ms"
+    );
+    let (mut init_err, mut ref_err, mut lat) = (Vec::new(), Vec::new(), Vec::new());
+    let mut stages: [Vec<f64>; 4] = Default::default();
+    let front = rig
+        .cameras
+        .iter()
+        .position(|c| c.name == "CAM_FRONT")
+        .unwrap_or(0);
+    let mut overlays = Vec::new();
+    let mut i = 0usize;
+    while source.next_set(&mut set)? {
+        let (Some(initial), Some(truth)) = (set.initial, set.truth) else {
+            anyhow::bail!("simulated set {i} has no initial or true pose");
+        };
+        let (initial, truth) = (from_xyyaw(initial), from_xyyaw(truth));
+        let est = loc
+            .step(&set, &initial)
+            .with_context(|| format!("frame {i}"))?;
+        let refined = from_xyyaw([est.x, est.y, est.yaw]);
+        let e0 = error_in_vehicle(&initial, &truth);
+        let e1 = error_in_vehicle(&refined, &truth);
+        init_err.push(e0);
+        ref_err.push(e1);
+        lat.push(est.latency.total_ms);
+        let l = &est.latency;
+        for (v, x) in stages
+            .iter_mut()
+            .zip([l.preprocess_ms, l.trunk_ms, l.map_ms, l.head_ms])
+        {
+            v.push(x);
+        }
+        let status = match est.status {
+            Status::Ok => "ok",
+            Status::Degraded => "degraded",
+            Status::Unconstrained => "unconstrained",
+        };
+        println!(
+            "{i:5}  {status:<13} {:9.2} {:9.2} {:9.2} | {:+6.2} {:+6.2} {:+6.2}   [{:+6.2} {:+6.2} {:+6.2}] | {:6.1}",
+            est.x,
+            est.y,
+            est.yaw.to_degrees(),
+            e1[0],
+            e1[1],
+            e1[2].to_degrees(),
+            e0[0],
+            e0[1],
+            e0[2].to_degrees(),
+            est.latency.total_ms
+        );
+        if args.overlay_every > 0 && i % args.overlay_every == 0 {
+            let cam = &rig.cameras[front];
+            let mut rgb = set.slots[front].bytes().to_vec();
+            draw_map(&mut rgb, cam, &map, &initial, [255, 60, 40], 40.0);
+            draw_map(&mut rgb, cam, &map, &refined, [40, 255, 80], 40.0);
+            let path = args.out.join(format!("overlay_{i:03}.png"));
+            image::save_buffer(&path, &rgb, cam.width, cam.height, image::ColorType::Rgb8)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            overlays.push(path);
+        }
+        i += 1;
+    }
+    let axis = |errs: &[[f64; 3]], k: usize, scale: f64| -> Vec<f64> {
+        errs.iter().map(|e| e[k] * scale).collect()
+    };
+    println!();
+    println!(
+        "| {} frames | longitudinal MAE (m) | lateral MAE (m) | yaw MAE (deg) |",
+        i
+    );
+    println!("|---|---|---|---|");
+    for (name, errs) in [("initial", &init_err), ("refined", &ref_err)] {
+        println!(
+            "| {name} | {:.3} | {:.3} | {:.3} |",
+            mae(&axis(errs, 0, 1.0)),
+            mae(&axis(errs, 1, 1.0)),
+            mae(&axis(errs, 2, 180.0 / std::f64::consts::PI))
+        );
+    }
+    println!(
+        "\nlatency per step: p50 {:.1} ms, p99 {:.1} ms (threads {}; wall time, includes no rendering)",
+        quantile(&lat, 0.5),
+        quantile(&lat, 0.99),
+        args.threads
+    );
+    println!(
+        "stage p50: preprocess {:.1} ms, trunk {:.1} ms, map {:.1} ms, head {:.1} ms",
+        quantile(&stages[0], 0.5),
+        quantile(&stages[1], 0.5),
+        quantile(&stages[2], 0.5),
+        quantile(&stages[3], 0.5)
+    );
+    for p in &overlays {
+        println!(
+            "overlay (red: map at the initial pose, green: at the refined pose): {}",
+            p.display()
+        );
+    }
+    Ok(())
+}

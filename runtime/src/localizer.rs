@@ -1,0 +1,476 @@
+//! One step: a frame set and an initial pose in, the refined pose out.
+//!
+//! Everything a step touches is allocated in [`Localizer::new`]: decoders, resizers, the
+//! trunk's input tensors, the local map and map tensor, the head's inputs. The per-camera work
+//! (decode, crop and resize, trunk) is split over two lanes, the second on a persistent helper
+//! thread; the head then runs with tract's own pool for its matrix products. The only heap
+//! allocations of a steady-state step are tract's (every node's output, a constant count).
+
+use std::time::Instant;
+
+use bevloc_calib::{Rig, WarpSpec, warp_tables};
+use bevloc_capture::{CaptureError, Decoder, FrameSet, MAX_CAMS, StreamSpec};
+use bevloc_infer::{Bundle, HeadRunner, HeadTables, InferError, TValue, TrunkRunner};
+use bevloc_map::{BevRange, CompiledMap, HdMap, LocalMap, MapTensor, QueryError, encode};
+use bevloc_preprocess::{PreprocessSpec, Resizer};
+use nalgebra::Isometry2;
+
+use crate::pose::{Latency, PoseEstimate, Status, refine, to_xyyaw};
+use crate::worker::Worker;
+
+/// How a localizer runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalizerOptions {
+    /// 1: everything on the calling thread; 2: the per-camera work on two lanes and a
+    /// two-thread pool for the head's matrix products.
+    pub threads: usize,
+    /// Fewer map elements than this in range: the pose is unconstrained and passed through.
+    /// Default 1: one element (a curb, a line) already constrains the lateral offset and yaw.
+    pub min_elements: u32,
+}
+
+impl Default for LocalizerOptions {
+    fn default() -> Self {
+        LocalizerOptions {
+            threads: 2,
+            min_elements: 1,
+        }
+    }
+}
+
+/// What stops a localizer from being built; names the camera, file or field.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    #[error("rig {rig} and model {model} disagree: {reason}")]
+    RigMismatch {
+        rig: String,
+        model: String,
+        reason: String,
+    },
+    #[error("camera {camera}: {reason}")]
+    Stream { camera: String, reason: String },
+    #[error("camera {camera}: {source}")]
+    Capture {
+        camera: String,
+        #[source]
+        source: CaptureError,
+    },
+    #[error(transparent)]
+    Calib(#[from] bevloc_calib::CalibError),
+    #[error(transparent)]
+    Map(#[from] bevloc_map::CompileError),
+    #[error(transparent)]
+    Bundle(#[from] bevloc_infer::BundleError),
+    #[error(transparent)]
+    Infer(#[from] InferError),
+    #[error("model {model}: {reason}")]
+    Model { model: String, reason: String },
+    #[error("cannot start the second-core thread: {0}")]
+    Thread(std::io::Error),
+}
+
+/// What stops one step; the frame set is reported, never dropped silently.
+#[derive(Debug, thiserror::Error)]
+pub enum StepError {
+    /// NaN or infinite initial pose, or one off the map (from the map query).
+    #[error("initial pose: {0}")]
+    InitialPose(#[from] QueryError),
+    /// The set does not have the cameras the localizer was built for.
+    #[error("frame set: {0}")]
+    Frames(String),
+    /// No camera gave a usable frame.
+    #[error("no usable camera frame in the set")]
+    NoCameras,
+    #[error(transparent)]
+    Infer(#[from] InferError),
+    #[error(transparent)]
+    Worker(#[from] crate::worker::WorkerPanicked),
+}
+
+/// The cameras one thread handles.
+struct Lane {
+    trunk: TrunkRunner,
+    /// (rig index, decoder, resizer) per camera of this lane.
+    cams: Vec<(usize, Decoder, Resizer)>,
+    /// Per rig camera: its features from the last step, if it gave a usable frame.
+    features: [Option<TValue>; MAX_CAMS],
+    preprocess_ms: f64,
+    trunk_ms: f64,
+}
+
+impl Lane {
+    fn run(&mut self, set: &FrameSet) {
+        let (mut pre, mut trunk) = (0.0, 0.0);
+        for (cam, dec, resizer) in &mut self.cams {
+            let cam = *cam;
+            self.features[cam] = None;
+            let slot = &set.slots[cam];
+            if !slot.present {
+                continue;
+            }
+            let t0 = Instant::now();
+            let rgb = match dec.decode(slot) {
+                Ok(rgb) => rgb,
+                Err(e) => {
+                    log::warn!("{e}: camera left out of this set");
+                    continue;
+                }
+            };
+            let image = match self.trunk.image_mut() {
+                Ok(i) => i,
+                Err(e) => {
+                    log::error!("{e}");
+                    continue;
+                }
+            };
+            if let Err(e) = resizer.run(rgb, image) {
+                log::warn!(
+                    "camera {}: {e}: camera left out of this set",
+                    slot.spec.camera
+                );
+                continue;
+            }
+            let t1 = Instant::now();
+            match self.trunk.run() {
+                Ok(f) => self.features[cam] = Some(f),
+                Err(e) => log::warn!("camera {}: {e}", slot.spec.camera),
+            }
+            pre += (t1 - t0).as_secs_f64();
+            trunk += t1.elapsed().as_secs_f64();
+        }
+        self.preprocess_ms = pre * 1e3;
+        self.trunk_ms = trunk * 1e3;
+    }
+}
+
+/// The runtime's pipeline for one rig, map and model bundle.
+pub struct Localizer {
+    streams: Vec<StreamSpec>,
+    lanes: [Lane; 2],
+    worker: Option<Worker>,
+    head: HeadRunner,
+    zero_feature: TValue,
+    map: CompiledMap,
+    range: BevRange,
+    local: Box<LocalMap>,
+    tensor: Box<MapTensor>,
+    options: LocalizerOptions,
+    variant: String,
+}
+
+fn preprocess_spec(b: &Bundle) -> PreprocessSpec {
+    let p = b.manifest.normalization.preprocess;
+    PreprocessSpec {
+        crop_x: p.crop_x,
+        crop_y: p.crop_y,
+        crop_w: p.crop_w,
+        crop_h: p.crop_h,
+        out_w: p.out_w,
+        out_h: p.out_h,
+    }
+}
+
+/// The warp grids of the manifest, as `bevloc-calib` takes them.
+pub fn warp_spec(b: &Bundle) -> WarpSpec {
+    let (g, t) = (&b.manifest.bev_grid, &b.manifest.warp.topview);
+    WarpSpec {
+        bev_x_min: g.x_min,
+        bev_x_max: g.x_max,
+        bev_y_min: g.y_min,
+        bev_y_max: g.y_max,
+        bev_cell_m: g.cell_m,
+        topview_depth_m: t.depth_m,
+        topview_half_width_m: t.half_width_m,
+        topview_cell_m: t.cell_m,
+        topview_wedge_slope: t.wedge_slope,
+    }
+}
+
+/// The map query's range: the model's BEV grid.
+pub fn bev_range(b: &Bundle) -> BevRange {
+    let g = &b.manifest.bev_grid;
+    BevRange {
+        x_min_m: g.x_min,
+        x_max_m: g.x_max,
+        y_min_m: g.y_min,
+        y_max_m: g.y_max,
+    }
+}
+
+impl Localizer {
+    /// Checks that rig, streams and model agree, then allocates everything a step needs.
+    pub fn new(
+        bundle: &Bundle,
+        rig: &Rig,
+        map: &HdMap,
+        streams: &[StreamSpec],
+        options: LocalizerOptions,
+    ) -> Result<Localizer, SetupError> {
+        let m = &bundle.manifest;
+        let mismatch = |reason: String| SetupError::RigMismatch {
+            rig: rig.name.clone(),
+            model: format!("{} ({})", m.model, m.variant),
+            reason,
+        };
+        if rig.cameras.len() != m.n_cams {
+            return Err(mismatch(format!(
+                "{} cameras in the rig, {} in the model",
+                rig.cameras.len(),
+                m.n_cams
+            )));
+        }
+        for (k, (cam, want)) in rig.cameras.iter().zip(&m.rig.cameras).enumerate() {
+            if cam.name != want.name {
+                return Err(mismatch(format!(
+                    "camera {k} is {} in the rig, {} in the model (feat_{k})",
+                    cam.name, want.name
+                )));
+            }
+        }
+        if streams.len() != m.n_cams {
+            return Err(mismatch(format!(
+                "{} camera streams for {} cameras",
+                streams.len(),
+                m.n_cams
+            )));
+        }
+        let spec = preprocess_spec(bundle);
+        let [h, w] = m.normalization.image_hw;
+        if (spec.out_w, spec.out_h) != (w, h) {
+            return Err(SetupError::Model {
+                model: m.model.clone(),
+                reason: format!(
+                    "normalization.preprocess gives {}x{}, the trunk takes {w}x{h}",
+                    spec.out_w, spec.out_h
+                ),
+            });
+        }
+        let mut lane_cams: [Vec<(usize, Decoder, Resizer)>; 2] = [Vec::new(), Vec::new()];
+        for (k, (s, cam)) in streams.iter().zip(&rig.cameras).enumerate() {
+            let stream_err = |reason: String| SetupError::Stream {
+                camera: s.camera.clone(),
+                reason,
+            };
+            if s.camera != cam.name {
+                return Err(stream_err(format!(
+                    "stream {k} is for {}, the rig's camera {k} is {}",
+                    s.camera, cam.name
+                )));
+            }
+            if (s.width, s.height) != (cam.width, cam.height) {
+                return Err(stream_err(format!(
+                    "delivers {}x{}, the rig calibrates {}x{}",
+                    s.width, s.height, cam.width, cam.height
+                )));
+            }
+            let dec = Decoder::new(s).map_err(|e| SetupError::Capture {
+                camera: s.camera.clone(),
+                source: e,
+            })?;
+            let resizer =
+                Resizer::new(spec, s.width, s.height).map_err(|e| stream_err(e.to_string()))?;
+            // Alternate cameras between lanes: left and right views land on different cores.
+            let lanes = if options.threads > 1 { 2 } else { 1 };
+            lane_cams[k % lanes].push((k, dec, resizer));
+        }
+        let tables = warp_tables(rig, &warp_spec(bundle))?;
+        let head = HeadRunner::new(
+            bundle,
+            &HeadTables {
+                index: &tables.index,
+                weight: &tables.weight,
+                coverage: &tables.coverage,
+            },
+            options.threads,
+        )?;
+        let tensor = MapTensor::new_boxed();
+        {
+            let flat = tensor.as_flat();
+            let want = [
+                ("map", flat.data.len()),
+                ("element_mask", flat.element_mask.len()),
+                ("vector_mask", flat.vector_mask.len()),
+            ];
+            for (name, len) in want {
+                let got = bundle.head_input(name).map_or(0, |t| t.len());
+                if got != len {
+                    return Err(SetupError::Model {
+                        model: m.model.clone(),
+                        reason: format!(
+                            "head input {name} has {got} values, the map encoder writes {len}"
+                        ),
+                    });
+                }
+            }
+        }
+        let zero_feature = TValue::from_const(std::sync::Arc::new(bevloc_infer_zero(
+            &bundle.feature_spec().shape,
+        )?));
+        let [c0, c1] = lane_cams;
+        let lanes = [
+            Lane {
+                trunk: TrunkRunner::new(bundle)?,
+                cams: c0,
+                features: Default::default(),
+                preprocess_ms: 0.0,
+                trunk_ms: 0.0,
+            },
+            Lane {
+                trunk: TrunkRunner::new(bundle)?,
+                cams: c1,
+                features: Default::default(),
+                preprocess_ms: 0.0,
+                trunk_ms: 0.0,
+            },
+        ];
+        let worker = if options.threads > 1 {
+            Some(Worker::start("bevloc-lane1").map_err(SetupError::Thread)?)
+        } else {
+            None
+        };
+        Ok(Localizer {
+            streams: streams.to_vec(),
+            lanes,
+            worker,
+            head,
+            zero_feature,
+            map: CompiledMap::from_map(map)?,
+            range: bev_range(bundle),
+            local: LocalMap::new_boxed(),
+            tensor,
+            options,
+            variant: m.variant.clone(),
+        })
+    }
+
+    /// The model variant (`f32`, `int8-qop`).
+    pub fn variant(&self) -> &str {
+        &self.variant
+    }
+
+    /// The camera streams the localizer takes, in rig order.
+    pub fn streams(&self) -> &[StreamSpec] {
+        &self.streams
+    }
+
+    /// Refines `initial` (`world_from_vehicle`) with the frames of `set`.
+    pub fn step(
+        &mut self,
+        set: &FrameSet,
+        initial: &Isometry2<f64>,
+    ) -> Result<PoseEstimate, StepError> {
+        let t_start = Instant::now();
+        if set.slots.len() != self.streams.len() {
+            return Err(StepError::Frames(format!(
+                "{} frames for {} cameras",
+                set.slots.len(),
+                self.streams.len()
+            )));
+        }
+        for (slot, want) in set.slots.iter().zip(&self.streams) {
+            if slot.spec != *want {
+                return Err(StepError::Frames(format!(
+                    "camera {}: set up for {} {}x{}, the set holds {} {} {}x{}",
+                    want.camera,
+                    want.format,
+                    want.width,
+                    want.height,
+                    slot.spec.camera,
+                    slot.spec.format,
+                    slot.spec.width,
+                    slot.spec.height
+                )));
+            }
+        }
+        // Map first: a NaN or off-map initial pose is refused before any inference.
+        let t_map = Instant::now();
+        self.map.query(initial, &self.range, &mut self.local)?;
+        encode(&self.local, &self.range, &mut self.tensor);
+        let map_elements = self.local.len() as u32;
+        {
+            let flat = self.tensor.as_flat();
+            let inputs = self.head.map_inputs_mut()?;
+            inputs.map.copy_from_slice(flat.data);
+            inputs.element_mask.copy_from_slice(flat.element_mask);
+            inputs.vector_mask.copy_from_slice(flat.vector_mask);
+        }
+        let map_ms = t_map.elapsed().as_secs_f64() * 1e3;
+        let p0 = to_xyyaw(initial);
+        let mut latency = Latency {
+            map_ms,
+            ..Latency::default()
+        };
+        if map_elements < self.options.min_elements {
+            latency.total_ms = t_start.elapsed().as_secs_f64() * 1e3;
+            return Ok(PoseEstimate {
+                stamp_ns: set.stamp_ns,
+                x: p0[0],
+                y: p0[1],
+                yaw: p0[2],
+                delta: [0.0; 3],
+                status: Status::Unconstrained,
+                missing_cameras: heapless::Vec::new(),
+                map_elements,
+                latency,
+            });
+        }
+        let [l0, l1] = &mut self.lanes;
+        match &self.worker {
+            Some(w) => w.join(&mut || l1.run(set), || l0.run(set))?,
+            None => {
+                l0.run(set);
+                l1.run(set);
+            }
+        }
+        latency.preprocess_ms = l0.preprocess_ms.max(l1.preprocess_ms);
+        latency.trunk_ms = l0.trunk_ms.max(l1.trunk_ms);
+        let mut features: heapless::Vec<TValue, MAX_CAMS> = heapless::Vec::new();
+        let mut missing: heapless::Vec<u8, MAX_CAMS> = heapless::Vec::new();
+        for cam in 0..self.streams.len() {
+            let f = l0.features[cam].as_ref().or(l1.features[cam].as_ref());
+            let f = match f {
+                Some(f) => f.clone(),
+                None => {
+                    // Capacity MAX_CAMS >= the camera count, checked at setup.
+                    let _ = missing.push(cam as u8);
+                    self.zero_feature.clone()
+                }
+            };
+            let _ = features.push(f);
+        }
+        if missing.len() == self.streams.len() {
+            return Err(StepError::NoCameras);
+        }
+        let t_head = Instant::now();
+        let d = self.head.run(&features)?;
+        latency.head_ms = t_head.elapsed().as_secs_f64() * 1e3;
+        let delta = [f64::from(d[0]), f64::from(d[1]), f64::from(d[2])];
+        let refined = to_xyyaw(&refine(initial, delta));
+        let status = if missing.is_empty() && !set.unsynchronized {
+            Status::Ok
+        } else {
+            Status::Degraded
+        };
+        latency.total_ms = t_start.elapsed().as_secs_f64() * 1e3;
+        Ok(PoseEstimate {
+            stamp_ns: set.stamp_ns,
+            x: refined[0],
+            y: refined[1],
+            yaw: refined[2],
+            delta,
+            status,
+            missing_cameras: missing,
+            map_elements,
+            latency,
+        })
+    }
+}
+
+/// A zero tensor of a feature map's shape: the features of a camera that gave no frame
+/// (no evidence, rather than the trunk's response to a black image).
+fn bevloc_infer_zero(shape: &[usize]) -> Result<bevloc_infer::Tensor, SetupError> {
+    bevloc_infer::Tensor::zero::<f32>(shape).map_err(|e| SetupError::Model {
+        model: "feature map".into(),
+        reason: format!("{e:#}"),
+    })
+}

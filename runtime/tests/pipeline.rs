@@ -1,0 +1,216 @@
+//! The step end to end on simulated frames: determinism, statuses and bad input.
+
+mod common;
+
+use bevloc_capture::{FrameSet, FrameSource, PixelFormat, StreamSpec};
+use bevloc_runtime::{Localizer, LocalizerOptions, SetupError, Status, StepError, from_xyyaw};
+use common::*;
+
+#[test]
+fn the_same_inputs_give_the_same_bits_across_runs_and_thread_counts() {
+    let (map, rig, b) = (map(), rig(), bundle("f32"));
+    let (src, sets) = sets(&map, &rig, 2);
+    let mut one = localizer(&b, &rig, &map, &src, 1);
+    let mut two = localizer(&b, &rig, &map, &src, 2);
+    for set in &sets {
+        let init = from_xyyaw(set.initial.unwrap());
+        let a = one.step(set, &init).unwrap();
+        let a2 = one.step(set, &init).unwrap();
+        let c = two.step(set, &init).unwrap();
+        let bits = |e: &bevloc_runtime::PoseEstimate| {
+            [e.x, e.y, e.yaw, e.delta[0], e.delta[1], e.delta[2]].map(f64::to_bits)
+        };
+        assert_eq!(bits(&a), bits(&a2), "second run differs");
+        assert_eq!(bits(&a), bits(&c), "two threads differ from one");
+        assert_eq!(a.status, Status::Ok, "{a:?}");
+    }
+}
+
+#[test]
+fn int8_runs_and_stays_near_f32() {
+    let (map, rig) = (map(), rig());
+    let (src, sets) = sets(&map, &rig, 1);
+    let mut f = localizer(&bundle("f32"), &rig, &map, &src, 2);
+    let mut q = localizer(&bundle("int8-qop"), &rig, &map, &src, 2);
+    let init = from_xyyaw(sets[0].initial.unwrap());
+    let (a, c) = (
+        f.step(&sets[0], &init).unwrap(),
+        q.step(&sets[0], &init).unwrap(),
+    );
+    for k in 0..3 {
+        assert!(
+            (a.delta[k] - c.delta[k]).abs() < 0.05,
+            "{:?} vs {:?}",
+            a.delta,
+            c.delta
+        );
+    }
+}
+
+#[test]
+fn a_missing_camera_degrades_and_no_camera_is_an_error() {
+    let (map, rig, b) = (map(), rig(), bundle("f32"));
+    let (src, mut sets) = sets(&map, &rig, 1);
+    let mut loc = localizer(&b, &rig, &map, &src, 2);
+    let init = from_xyyaw(sets[0].initial.unwrap());
+    sets[0].slots[4].mark_missing();
+    let est = loc.step(&sets[0], &init).unwrap();
+    assert_eq!(est.status, Status::Degraded);
+    assert_eq!(est.missing_cameras.as_slice(), &[4]);
+    for s in sets[0].slots.iter_mut() {
+        s.mark_missing();
+    }
+    assert!(matches!(
+        loc.step(&sets[0], &init),
+        Err(StepError::NoCameras)
+    ));
+}
+
+#[test]
+fn nan_and_off_map_initial_poses_are_refused_before_inference() {
+    let (map, rig, b) = (map(), rig(), bundle("f32"));
+    let (src, sets) = sets(&map, &rig, 1);
+    let mut loc = localizer(&b, &rig, &map, &src, 1);
+    let err = loc
+        .step(&sets[0], &from_xyyaw([f64::NAN, 0.0, 0.0]))
+        .unwrap_err();
+    assert!(
+        matches!(err, StepError::InitialPose(_)) && err.to_string().contains("not finite"),
+        "{err}"
+    );
+    let err = loc
+        .step(&sets[0], &from_xyyaw([1e6, 1e6, 0.0]))
+        .unwrap_err();
+    assert!(err.to_string().contains("outside the map"), "{err}");
+}
+
+#[test]
+fn too_few_map_elements_pass_the_initial_pose_through_flagged() {
+    let (map, rig, b) = (map(), rig(), bundle("f32"));
+    let (src, sets) = sets(&map, &rig, 1);
+    let mut loc = Localizer::new(
+        &b,
+        &rig,
+        &map,
+        src.streams(),
+        LocalizerOptions {
+            threads: 1,
+            min_elements: 10_000,
+        },
+    )
+    .unwrap();
+    let p = sets[0].initial.unwrap();
+    let est = loc.step(&sets[0], &from_xyyaw(p)).unwrap();
+    assert_eq!(est.status, Status::Unconstrained);
+    assert_eq!([est.x, est.y, est.yaw], p);
+    assert_eq!(est.delta, [0.0; 3]);
+}
+
+#[test]
+fn frames_of_the_wrong_size_or_format_are_named() {
+    let (map, rig, b) = (map(), rig(), bundle("f32"));
+    let (src, sets) = sets(&map, &rig, 1);
+    // At setup: a stream that is not the rig's size.
+    let mut streams = src.streams().to_vec();
+    streams[2].width = 1280;
+    streams[2].height = 720;
+    let err = Localizer::new(&b, &rig, &map, &streams, LocalizerOptions::default())
+        .err()
+        .unwrap();
+    assert!(matches!(err, SetupError::Stream { .. }), "{err}");
+    assert!(
+        err.to_string().contains("CAM_FRONT_RIGHT") && err.to_string().contains("1280x720"),
+        "{err}"
+    );
+    // At a step: a set made for other streams.
+    let mut loc = localizer(&b, &rig, &map, &src, 1);
+    let mut other = src.streams().to_vec();
+    other[1] = StreamSpec {
+        format: PixelFormat::Yuyv,
+        ..other[1].clone()
+    };
+    let wrong = FrameSet::new(&other).unwrap();
+    let err = loc
+        .step(&wrong, &from_xyyaw(sets[0].initial.unwrap()))
+        .unwrap_err();
+    assert!(
+        matches!(err, StepError::Frames(_)) && err.to_string().contains("CAM_FRONT"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_rig_that_is_not_the_models_is_refused() {
+    let (map, mut rig, b) = (map(), rig(), bundle("f32"));
+    let (src, _) = sets(&map, &rig, 1);
+    rig.cameras.swap(0, 1);
+    let err = Localizer::new(&b, &rig, &map, src.streams(), LocalizerOptions::default())
+        .err()
+        .unwrap();
+    assert!(matches!(err, SetupError::RigMismatch { .. }), "{err}");
+}
+
+#[test]
+fn yuyv_and_mjpeg_frames_localize_like_rgb() {
+    // The same rendered frames, re-encoded as YUYV and MJPEG, give a pose close to RGB's.
+    let (map, rig, b) = (map(), rig(), bundle("f32"));
+    let (src, sets) = sets(&map, &rig, 1);
+    let init = from_xyyaw(sets[0].initial.unwrap());
+    let rgb = localizer(&b, &rig, &map, &src, 2)
+        .step(&sets[0], &init)
+        .unwrap();
+    for format in [PixelFormat::Yuyv, PixelFormat::Mjpeg] {
+        let streams: Vec<StreamSpec> = src
+            .streams()
+            .iter()
+            .map(|s| StreamSpec {
+                format,
+                ..s.clone()
+            })
+            .collect();
+        let mut set = FrameSet::new(&streams).unwrap();
+        for (dst, s) in set.slots.iter_mut().zip(&sets[0].slots) {
+            let bytes = encode(format, s.bytes(), s.spec.width, s.spec.height);
+            dst.fill(&bytes, s.stamp_ns, 0).unwrap();
+        }
+        let mut loc =
+            Localizer::new(&b, &rig, &map, &streams, LocalizerOptions::default()).unwrap();
+        let est = loc.step(&set, &init).unwrap();
+        assert_eq!(est.status, Status::Ok);
+        assert!(
+            (est.x - rgb.x).abs() < 0.15 && (est.y - rgb.y).abs() < 0.15,
+            "{format}: {est:?} vs {rgb:?}"
+        );
+    }
+}
+
+fn encode(format: PixelFormat, rgb: &[u8], w: u32, h: u32) -> Vec<u8> {
+    match format {
+        PixelFormat::Mjpeg => {
+            let mut out = Vec::new();
+            image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 92)
+                .encode(rgb, w, h, image::ExtendedColorType::Rgb8)
+                .unwrap();
+            out
+        }
+        PixelFormat::Yuyv => {
+            // BT.601 limited range, the inverse of the decoder's conversion.
+            let mut out = Vec::with_capacity(rgb.len() / 3 * 2);
+            for px in rgb.chunks_exact(6) {
+                let yuv = |p: &[u8]| {
+                    let (r, g, b) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                    let y = 16.0 + 0.257 * r + 0.504 * g + 0.098 * b;
+                    let u = 128.0 - 0.148 * r - 0.291 * g + 0.439 * b;
+                    let v = 128.0 + 0.439 * r - 0.368 * g - 0.071 * b;
+                    (y, u, v)
+                };
+                let (y0, u0, v0) = yuv(&px[0..3]);
+                let (y1, u1, v1) = yuv(&px[3..6]);
+                let c = |x: f64| x.round().clamp(0.0, 255.0) as u8;
+                out.extend_from_slice(&[c(y0), c((u0 + u1) / 2.0), c(y1), c((v0 + v1) / 2.0)]);
+            }
+            out
+        }
+        PixelFormat::Rgb24 => rgb.to_vec(),
+    }
+}
