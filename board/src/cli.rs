@@ -63,8 +63,9 @@ pub struct DemoArgs {
     /// Frames on the route (1 m apart).
     #[arg(long, default_value_t = 100)]
     pub frames: usize,
-    /// Seed of the route, the initial-pose errors and the looks.
-    #[arg(long, default_value_t = 0)]
+    /// Seed of the route, the initial-pose errors and the looks (default 1: a route that stays
+    /// where the Tokyo map has elements; seed 0's leaves them for 37 of 100 frames).
+    #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// 1 or 2 cores.
     #[arg(long, default_value_t = 2)]

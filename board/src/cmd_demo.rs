@@ -53,6 +53,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     );
     let (mut init_err, mut ref_err, mut lat) = (Vec::new(), Vec::new(), Vec::new());
     let mut stages: [Vec<f64>; 4] = Default::default();
+    let mut constrained: Vec<bool> = Vec::new();
     let front = rig
         .cameras
         .iter()
@@ -71,6 +72,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         let refined = from_xyyaw([est.x, est.y, est.yaw]);
         let e0 = error_in_vehicle(&initial, &truth);
         let e1 = error_in_vehicle(&refined, &truth);
+        constrained.push(est.status != Status::Unconstrained);
         init_err.push(e0);
         ref_err.push(e1);
         lat.push(est.latency.total_ms);
@@ -99,7 +101,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
             e0[2].to_degrees(),
             est.latency.total_ms
         );
-        if args.overlay_every > 0 && i % args.overlay_every == 0 {
+        if args.overlay_every > 0 && i.is_multiple_of(args.overlay_every) {
             let cam = &rig.cameras[front];
             let mut rgb = set.slots[front].bytes().to_vec();
             draw_map(&mut rgb, cam, &map, &initial, [255, 60, 40], 40.0);
@@ -120,7 +122,23 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         i
     );
     println!("|---|---|---|---|");
-    for (name, errs) in [("initial", &init_err), ("refined", &ref_err)] {
+    let only = |errs: &[[f64; 3]]| -> Vec<[f64; 3]> {
+        errs.iter()
+            .zip(&constrained)
+            .filter(|(_, c)| **c)
+            .map(|(e, _)| *e)
+            .collect()
+    };
+    let n_con = constrained.iter().filter(|c| **c).count();
+    let (init_con, ref_con) = (only(&init_err), only(&ref_err));
+    let con_init = format!("initial, the {n_con} constrained frames");
+    let con_ref = format!("refined, the {n_con} constrained frames");
+    for (name, errs) in [
+        ("initial", &init_err),
+        ("refined", &ref_err),
+        (con_init.as_str(), &init_con),
+        (con_ref.as_str(), &ref_con),
+    ] {
         println!(
             "| {name} | {:.3} | {:.3} | {:.3} |",
             mae(&axis(errs, 0, 1.0)),
@@ -129,7 +147,11 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         );
     }
     println!(
-        "\nlatency per step: p50 {:.1} ms, p99 {:.1} ms (threads {}; wall time, includes no rendering)",
+        "\n{} of {i} frames unconstrained (no map element within the BEV range: initial pose passed through)",
+        i - n_con
+    );
+    println!(
+        "latency per step: p50 {:.1} ms, p99 {:.1} ms (threads {}; wall time, includes no rendering)",
         quantile(&lat, 0.5),
         quantile(&lat, 0.99),
         args.threads
@@ -141,6 +163,12 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         quantile(&stages[2], 0.5),
         quantile(&stages[3], 0.5)
     );
+    if let Some(kb) = peak_rss_kib() {
+        println!(
+            "peak RSS: {:.1} MiB (VmHWM, whole process: map, renderer, model, buffers)",
+            kb as f64 / 1024.0
+        );
+    }
     for p in &overlays {
         println!(
             "overlay (red: map at the initial pose, green: at the refined pose): {}",
@@ -148,4 +176,11 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The process's peak resident set (Linux `VmHWM`), KiB.
+fn peak_rss_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
 }

@@ -164,10 +164,13 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// One curve of the CDF plot: its name, colour and errors (lon m, lat m, yaw rad).
+type Curve<'a> = (&'a str, [u8; 3], Vec<[f64; 3]>);
+
 /// Three panels (longitudinal 0-3 m, lateral 0-1.5 m, yaw 0-3 deg), each the fraction of
 /// frames (y, 0-1) with |error| below x; one colour per curve (legend in the eval output:
 /// grey initial, then blue, orange, green for the models in order).
-fn cdf_png(path: &Path, curves: &[(&str, [u8; 3], Vec<[f64; 3]>)]) -> anyhow::Result<()> {
+fn cdf_png(path: &Path, curves: &[Curve<'_>]) -> anyhow::Result<()> {
     let (pw, ph, pad) = (400u32, 300u32, 20u32);
     let (w, h) = (3 * pw, ph);
     let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));

@@ -142,7 +142,7 @@ mod tests {
     fn both_halves_run_and_borrow_the_callers_data() {
         let w = Worker::start("t").unwrap();
         for round in 0..100u64 {
-            let mut a = vec![0u64; 10];
+            let mut a = [0u64; 10];
             let mut b = 0u64;
             let r = w
                 .join(&mut || a.iter_mut().for_each(|v| *v = round), || {

@@ -28,7 +28,7 @@ pub fn map() -> HdMap {
 }
 
 pub fn rig() -> Rig {
-    Rig::load(&root().join("calib/rigs/nuscenes_like.json")).unwrap()
+    Rig::load(root().join("calib/rigs/nuscenes_like.json")).unwrap()
 }
 
 /// `n` simulated sets (seed 3) with their initial and true poses.

@@ -28,7 +28,7 @@ impl StreamSpec {
                 self.width, self.height
             )));
         }
-        if self.format == PixelFormat::Yuyv && self.width % 2 != 0 {
+        if self.format == PixelFormat::Yuyv && !self.width.is_multiple_of(2) {
             return Err(bad(format!("YUYV needs an even width, got {}", self.width)));
         }
         Ok(())

@@ -1,0 +1,82 @@
+//! The whole step, six 1600x900 RGB frames and an initial pose to the refined pose, and its
+//! stages, with the shipped bundles. The frames are rendered once before timing.
+//!
+//! Run pinned to two cores: `taskset -c 0,1 cargo bench -p bevloc-benches --bench step`.
+
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+
+use bevloc_calib::Rig;
+use bevloc_capture::{Decoder, FrameSet, FrameSource};
+use bevloc_infer::{Bundle, TrunkRunner};
+use bevloc_preprocess::{PreprocessSpec, Resizer};
+use bevloc_runtime::{Localizer, LocalizerOptions, SimOptions, SimPath, SimSource, from_xyyaw};
+use bevloc_sim::Perturbation;
+use criterion::{Criterion, criterion_group, criterion_main};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn bench(c: &mut Criterion) {
+    let map = bevloc_map::load_map(
+        &root().join("runtime/map/maps/tokyo_tier4/lanelet2_map.osm"),
+        &bevloc_map::LoadOptions::default(),
+    )
+    .unwrap();
+    let rig = Rig::load(root().join("calib/rigs/nuscenes_like.json")).unwrap();
+    let mut src = SimSource::new(
+        &map,
+        &rig,
+        SimOptions {
+            seed: 1,
+            path: SimPath::Random { frames: 1 },
+            perturbation: Perturbation::PAPER,
+            period_ns: 100_000_000,
+        },
+    )
+    .unwrap();
+    let mut set = FrameSet::new(src.streams()).unwrap();
+    assert!(src.next_set(&mut set).unwrap());
+    let init = from_xyyaw(set.initial.unwrap());
+    let mut g = c.benchmark_group("step");
+    g.sample_size(30);
+    for variant in ["f32", "int8-qop"] {
+        let b = Bundle::open(&root().join("model/artifacts/edge").join(variant)).unwrap();
+        for threads in [1, 2] {
+            let opts = LocalizerOptions {
+                threads,
+                ..LocalizerOptions::default()
+            };
+            let mut loc = Localizer::new(&b, &rig, &map, src.streams(), opts).unwrap();
+            g.bench_function(format!("{variant}/{threads}t"), |bch| {
+                bch.iter(|| black_box(loc.step(&set, &init).unwrap()))
+            });
+        }
+    }
+    g.finish();
+    let mut g = c.benchmark_group("stage");
+    g.sample_size(30);
+    let slot = &set.slots[1];
+    let mut dec = Decoder::new(&slot.spec).unwrap();
+    let resizer = Resizer::new(PreprocessSpec::EDGE_1600X900, 1600, 900).unwrap();
+    let mut out = vec![0u8; resizer.dst_len()];
+    g.bench_function("preprocess_one_camera", |bch| {
+        bch.iter(|| {
+            let rgb = dec.decode(slot).unwrap();
+            resizer.run(rgb, &mut out).unwrap();
+        })
+    });
+    for variant in ["f32", "int8-qop"] {
+        let b = Bundle::open(&root().join("model/artifacts/edge").join(variant)).unwrap();
+        let mut trunk = TrunkRunner::new(&b).unwrap();
+        trunk.image_mut().unwrap().copy_from_slice(&out);
+        g.bench_function(format!("trunk_one_camera/{variant}"), |bch| {
+            bch.iter(|| black_box(trunk.run().unwrap()))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
