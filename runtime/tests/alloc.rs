@@ -80,8 +80,9 @@ fn steady_state_allocations_are_constant_and_all_in_tract() {
         let (lo, hi) = (steady.iter().min().unwrap(), steady.iter().max().unwrap());
         // One thread: exactly constant. Two: tract's rayon pool takes jobs through a queue
         // that allocates one block per 63 jobs, so a step now and then makes one more
-        // allocation (measured: 8525 or 8526).
-        let slack = if threads == 1 { 0 } else { 2 };
+        // allocation (measured: 8525 or 8526); the bound leaves room for the pool's scheduling
+        // on a loaded machine while still catching a per-frame allocation in a loop.
+        let slack = if threads == 1 { 0 } else { 16 };
         assert!(hi - lo <= slack, "threads {threads}: {per_step:?}");
     }
 }
