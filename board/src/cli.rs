@@ -44,8 +44,8 @@ pub enum Command {
 }
 
 /// The model bundle folders shipped in the source tree.
-pub const DEFAULT_MODEL: &str = "model/artifacts/edge/f32";
 pub const SHIPPED_MODELS: [&str; 2] = ["model/artifacts/edge/f32", "model/artifacts/edge/int8-qop"];
+pub const DEFAULT_MODEL: &str = SHIPPED_MODELS[0];
 /// The bundled map the demo drives on.
 pub const DEFAULT_MAP: &str = "runtime/map/maps/tokyo_tier4/lanelet2_map.osm";
 

@@ -8,7 +8,7 @@ use bevloc_sim::Perturbation;
 use crate::cli::{DEFAULT_MAP, DEFAULT_MODEL, DemoArgs};
 use crate::inputs::{load_map, load_rig};
 use crate::overlay::draw_map;
-use crate::session::{localizer, mae, open_bundle, quantile, tree_path};
+use crate::session::{axes, localizer, mae, open_bundle, quantile, tree_path};
 
 /// Frame period of the simulated cameras (10 Hz, the paper's rate), nanoseconds.
 const PERIOD_NS: u64 = 100_000_000;
@@ -113,9 +113,6 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         }
         i += 1;
     }
-    let axis = |errs: &[[f64; 3]], k: usize, scale: f64| -> Vec<f64> {
-        errs.iter().map(|e| e[k] * scale).collect()
-    };
     println!();
     println!(
         "| {} frames | longitudinal MAE (m) | lateral MAE (m) | yaw MAE (deg) |",
@@ -139,11 +136,12 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         (con_init.as_str(), &init_con),
         (con_ref.as_str(), &ref_con),
     ] {
+        let [lon, lat, yaw] = axes(errs);
         println!(
             "| {name} | {:.3} | {:.3} | {:.3} |",
-            mae(&axis(errs, 0, 1.0)),
-            mae(&axis(errs, 1, 1.0)),
-            mae(&axis(errs, 2, 180.0 / std::f64::consts::PI))
+            mae(&lon),
+            mae(&lat),
+            mae(&yaw)
         );
     }
     println!(

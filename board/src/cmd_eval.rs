@@ -10,7 +10,7 @@ use serde_json::json;
 
 use crate::cli::{EvalArgs, SHIPPED_MODELS};
 use crate::inputs::{load_map, load_rig};
-use crate::session::{localizer, mae, open_bundle, quantile, tree_path};
+use crate::session::{axes, localizer, mae, open_bundle, quantile, tree_path};
 
 /// Per model: errors (lon m, lat m, yaw rad) and step latency.
 struct Track {
@@ -18,14 +18,6 @@ struct Track {
     errs: Vec<[f64; 3]>,
     latency_ms: Vec<f64>,
     status: [usize; 3],
-}
-
-fn axes(errs: &[[f64; 3]]) -> [Vec<f64>; 3] {
-    [0, 1, 2].map(|k| {
-        errs.iter()
-            .map(|e| if k == 2 { e[k].to_degrees() } else { e[k] })
-            .collect()
-    })
 }
 
 fn summary(errs: &[[f64; 3]]) -> (serde_json::Value, serde_json::Value) {

@@ -62,6 +62,15 @@ pub fn quantile(v: &[f64], q: f64) -> f64 {
     s[i]
 }
 
+/// Errors (longitudinal m, lateral m, yaw rad) split per axis, yaw in degrees.
+pub fn axes(errs: &[[f64; 3]]) -> [Vec<f64>; 3] {
+    [0, 1, 2].map(|k| {
+        errs.iter()
+            .map(|e| if k == 2 { e[k].to_degrees() } else { e[k] })
+            .collect()
+    })
+}
+
 /// Mean absolute value.
 pub fn mae(v: &[f64]) -> f64 {
     v.iter().map(|x| x.abs()).sum::<f64>() / v.len().max(1) as f64

@@ -12,7 +12,7 @@ use bevloc_calib::{Rig, WarpSpec, warp_tables};
 use bevloc_capture::{CaptureError, Decoder, FrameSet, MAX_CAMS, StreamSpec};
 use bevloc_infer::{Bundle, HeadRunner, HeadTables, InferError, TValue, TrunkRunner};
 use bevloc_map::{BevRange, CompiledMap, HdMap, LocalMap, MapTensor, QueryError, encode};
-use bevloc_preprocess::{PreprocessSpec, Resizer};
+use bevloc_preprocess::Resizer;
 use nalgebra::Isometry2;
 
 use crate::pose::{Latency, PoseEstimate, Status, refine, to_xyyaw};
@@ -158,18 +158,6 @@ pub struct Localizer {
     variant: String,
 }
 
-fn preprocess_spec(b: &Bundle) -> PreprocessSpec {
-    let p = b.manifest.normalization.preprocess;
-    PreprocessSpec {
-        crop_x: p.crop_x,
-        crop_y: p.crop_y,
-        crop_w: p.crop_w,
-        crop_h: p.crop_h,
-        out_w: p.out_w,
-        out_h: p.out_h,
-    }
-}
-
 /// The warp grids of the manifest, as `bevloc-calib` takes them.
 pub fn warp_spec(b: &Bundle) -> WarpSpec {
     let (g, t) = (&b.manifest.bev_grid, &b.manifest.warp.topview);
@@ -234,7 +222,7 @@ impl Localizer {
                 m.n_cams
             )));
         }
-        let spec = preprocess_spec(bundle);
+        let spec = m.normalization.preprocess;
         let [h, w] = m.normalization.image_hw;
         if (spec.out_w, spec.out_h) != (w, h) {
             return Err(SetupError::Model {
@@ -246,6 +234,7 @@ impl Localizer {
             });
         }
         let mut lane_cams: [Vec<(usize, Decoder, Resizer)>; 2] = [Vec::new(), Vec::new()];
+        let lanes = if options.threads > 1 { 2 } else { 1 };
         for (k, (s, cam)) in streams.iter().zip(&rig.cameras).enumerate() {
             let stream_err = |reason: String| SetupError::Stream {
                 camera: s.camera.clone(),
@@ -270,7 +259,6 @@ impl Localizer {
             let resizer =
                 Resizer::new(spec, s.width, s.height).map_err(|e| stream_err(e.to_string()))?;
             // Alternate cameras between lanes: left and right views land on different cores.
-            let lanes = if options.threads > 1 { 2 } else { 1 };
             lane_cams[k % lanes].push((k, dec, resizer));
         }
         let tables = warp_tables(rig, &warp_spec(bundle))?;
@@ -303,7 +291,7 @@ impl Localizer {
                 }
             }
         }
-        let zero_feature = TValue::from_const(std::sync::Arc::new(bevloc_infer_zero(
+        let zero_feature = TValue::from_const(std::sync::Arc::new(zero_features(
             &bundle.feature_spec().shape,
         )?));
         let [c0, c1] = lane_cams;
@@ -468,7 +456,7 @@ impl Localizer {
 
 /// A zero tensor of a feature map's shape: the features of a camera that gave no frame
 /// (no evidence, rather than the trunk's response to a black image).
-fn bevloc_infer_zero(shape: &[usize]) -> Result<bevloc_infer::Tensor, SetupError> {
+fn zero_features(shape: &[usize]) -> Result<bevloc_infer::Tensor, SetupError> {
     bevloc_infer::Tensor::zero::<f32>(shape).map_err(|e| SetupError::Model {
         model: "feature map".into(),
         reason: format!("{e:#}"),

@@ -72,28 +72,31 @@ impl FrameSlot {
 
     /// Copies a delivered frame in, checking its length for the format. Allocates nothing.
     pub fn fill(&mut self, bytes: &[u8], stamp_ns: u64, sequence: u64) -> Result<(), CaptureError> {
+        self.check_len(bytes.len())?;
+        self.data[..bytes.len()].copy_from_slice(bytes);
+        self.commit(bytes.len(), stamp_ns, sequence)
+    }
+
+    /// A frame of `len` bytes fits the format (exact for raw formats, 1..=capacity for MJPEG);
+    /// otherwise the slot is marked absent and the error names the camera.
+    fn check_len(&mut self, len: usize) -> Result<(), CaptureError> {
         let s = &self.spec;
         let ok = match s.format.frame_len(s.width, s.height) {
-            Some(n) => bytes.len() == n,
-            None => !bytes.is_empty() && bytes.len() <= self.data.len(),
+            Some(n) => len == n,
+            None => len > 0 && len <= self.data.len(),
         };
-        if !ok {
-            self.present = false;
-            return Err(CaptureError::FrameLength {
-                camera: s.camera.clone(),
-                format: s.format,
-                width: s.width,
-                height: s.height,
-                expected: s.format.max_len(s.width, s.height),
-                actual: bytes.len(),
-            });
+        if ok {
+            return Ok(());
         }
-        self.data[..bytes.len()].copy_from_slice(bytes);
-        self.len = bytes.len();
-        self.stamp_ns = stamp_ns;
-        self.sequence = sequence;
-        self.present = true;
-        Ok(())
+        self.present = false;
+        Err(CaptureError::FrameLength {
+            camera: s.camera.clone(),
+            format: s.format,
+            width: s.width,
+            height: s.height,
+            expected: s.format.max_len(s.width, s.height),
+            actual: len,
+        })
     }
 
     /// The whole buffer, for a source that writes in place (then [`FrameSlot::commit`]).
@@ -103,22 +106,7 @@ impl FrameSlot {
 
     /// Marks `len` bytes written in place by [`FrameSlot::buffer_mut`] as a frame.
     pub fn commit(&mut self, len: usize, stamp_ns: u64, sequence: u64) -> Result<(), CaptureError> {
-        let s = &self.spec;
-        let ok = match s.format.frame_len(s.width, s.height) {
-            Some(n) => len == n,
-            None => len > 0 && len <= self.data.len(),
-        };
-        if !ok {
-            self.present = false;
-            return Err(CaptureError::FrameLength {
-                camera: s.camera.clone(),
-                format: s.format,
-                width: s.width,
-                height: s.height,
-                expected: s.format.max_len(s.width, s.height),
-                actual: len,
-            });
-        }
+        self.check_len(len)?;
         self.len = len;
         self.stamp_ns = stamp_ns;
         self.sequence = sequence;

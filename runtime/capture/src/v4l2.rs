@@ -103,8 +103,9 @@ fn open(cfg: &V4l2Camera, opts: &V4l2Options) -> Result<Live, CaptureError> {
             ),
         ));
     }
-    if cfg.spec.format.frame_len(got.width, got.height).is_some()
-        && got.stride as usize != got.width as usize * bytes_per_pixel(cfg)
+    // Raw formats: one row is the frame length of a one-row image.
+    if let Some(row) = cfg.spec.format.frame_len(got.width, 1)
+        && got.stride as usize != row
     {
         return Err(device_err(
             cfg,
@@ -123,13 +124,6 @@ fn open(cfg: &V4l2Camera, opts: &V4l2Options) -> Result<Live, CaptureError> {
         stream,
         _device: dev,
     })
-}
-
-fn bytes_per_pixel(cfg: &V4l2Camera) -> usize {
-    match cfg.spec.format {
-        crate::PixelFormat::Rgb24 => 3,
-        _ => 2,
-    }
 }
 
 impl V4l2Source {

@@ -5,6 +5,7 @@
 //! newer exporter adding fields does not break an older runtime. Every field below is checked
 //! against the graphs or used to build the runtime's tables.
 
+use bevloc_preprocess::PreprocessSpec;
 use serde::Deserialize;
 
 /// The `format` string of every bevloc manifest.
@@ -61,17 +62,6 @@ pub struct FileRef {
     pub sha256: String,
 }
 
-/// The crop and resize that made the model's input from a native camera frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-pub struct PreprocessFields {
-    pub crop_x: u32,
-    pub crop_y: u32,
-    pub crop_w: u32,
-    pub crop_h: u32,
-    pub out_w: u32,
-    pub out_h: u32,
-}
-
 /// How images enter the trunk.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct Normalization {
@@ -81,7 +71,8 @@ pub struct Normalization {
     pub std: [f64; 3],
     /// Model input (height, width).
     pub image_hw: [u32; 2],
-    pub preprocess: PreprocessFields,
+    /// The crop and resize that made the model's input from a native camera frame.
+    pub preprocess: PreprocessSpec,
 }
 
 /// The ego BEV grid of the head (the rows and columns of the warp tables).
