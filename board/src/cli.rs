@@ -41,6 +41,9 @@ pub enum Command {
     /// The live loop from a board profile (TOML): frames from the profile's source, one JSON
     /// line per pose on stdout.
     Run(RunArgs),
+    /// Where a model bundle spends its time: tract's time per operator for the trunk (one
+    /// camera) and the head, on the bundle's golden sample, as a markdown table per graph.
+    Profile(ProfileArgs),
 }
 
 /// The model bundle folders shipped in the source tree.
@@ -101,6 +104,23 @@ pub struct EvalArgs {
     /// JSON output file (the CDF PNG goes next to it).
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+}
+
+/// `bevloc profile`.
+#[derive(Debug, Args)]
+pub struct ProfileArgs {
+    /// Model bundle folder; default: the shipped f32.
+    #[arg(long, value_name = "DIR")]
+    pub model: Option<PathBuf>,
+    /// Threads of the head's matrix products (1 or 2).
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Profiled runs per graph (after 3 warm-up runs).
+    #[arg(long, default_value_t = 10)]
+    pub runs: usize,
+    /// Operators listed per graph (the rest are summed on one line).
+    #[arg(long, default_value_t = 12)]
+    pub top: usize,
 }
 
 /// `bevloc run`.

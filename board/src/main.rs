@@ -9,6 +9,7 @@ mod cmd_dataset;
 mod cmd_demo;
 mod cmd_eval;
 mod cmd_map;
+mod cmd_profile;
 mod cmd_render;
 mod cmd_run;
 mod inputs;
@@ -74,5 +75,6 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Demo(args) => cmd_demo::run(&args),
         Command::Eval(args) => cmd_eval::run(&args),
         Command::Run(args) => cmd_run::run(&args),
+        Command::Profile(args) => cmd_profile::run(&args),
     }
 }

@@ -94,3 +94,18 @@ fn a_model_that_does_not_match_its_manifest_is_bad_input() {
         "{stderr}"
     );
 }
+
+#[test]
+fn profile_lists_the_operators_of_both_graphs() {
+    let out = bevloc(&["profile", "--runs", "1", "--threads", "1"]);
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stdout.contains("## trunk:") && stdout.contains("## head:"),
+        "{stdout}"
+    );
+    // The trunk's convolutions are matrix products in tract's optimized plan.
+    assert!(stdout.contains("| OptMatMul |"), "{stdout}");
+    let bad = bevloc(&["profile", "--threads", "3"]);
+    assert_eq!(bad.status.code(), Some(2));
+}

@@ -83,7 +83,7 @@ def build_manifest(variant: str, folder: Path, cfg: ModelConfig, feat_shape: tup
         "normalization": {
             "layout": inp.layout, "mean": list(inp.mean), "std": list(inp.std),
             "meaning": ("trunk input is the u8 RGB image [1, H, W, 3] as in the dataset; the graph computes "
-                        "(x - mean) / std" if inp.layout == "u8_nhwc" else
+                        "(x - mean) / std, folded into its first convolution (model/bevloc_model/fold.py)" if inp.layout == "u8_nhwc" else
                         "trunk input is float32 [1, 3, H, W] = (pixel - mean) / std, pixel in [0, 255]"),
             "image_hw": [inp.image_h, inp.image_w],
             "preprocess": meta.get("preprocess"),

@@ -14,7 +14,15 @@ use crate::bundle::{Bundle, Plan};
 use crate::error::{BundleError, InferError};
 
 /// The state tract keeps between runs of one plan.
-type State = TypedSimpleState;
+pub(crate) type State = TypedSimpleState;
+
+/// How a runner hands its inputs to tract: a plain run, or one with a per-node hook
+/// (`crate::profile`).
+pub(crate) type Exec<'e> = &'e mut dyn FnMut(&mut State, TVec<TValue>) -> TractResult<TVec<TValue>>;
+
+fn plain(state: &mut State, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+    state.run(inputs)
+}
 
 fn tract_run_err(graph: &'static str) -> impl Fn(TractError) -> InferError {
     move |e| InferError::Run {
@@ -79,10 +87,15 @@ impl TrunkRunner {
     /// Runs the trunk on the current image; returns its feature map as tract holds it, ready
     /// to feed the head without a copy.
     pub fn run(&mut self) -> Result<TValue, InferError> {
-        let mut out = self
-            .state
-            .run(tvec![TValue::from_const(self.image.clone())])
-            .map_err(tract_run_err("trunk"))?;
+        self.run_with(&mut plain)
+    }
+
+    pub(crate) fn run_with(&mut self, exec: Exec<'_>) -> Result<TValue, InferError> {
+        let mut out = exec(
+            &mut self.state,
+            tvec![TValue::from_const(self.image.clone())],
+        )
+        .map_err(tract_run_err("trunk"))?;
         out.pop().ok_or(InferError::Run {
             graph: "trunk",
             reason: "no output".into(),
@@ -206,6 +219,14 @@ impl HeadRunner {
 
     /// Runs the head on one feature map per camera (rig order) and the current map inputs.
     pub fn run(&mut self, features: &[TValue]) -> Result<[f32; 3], InferError> {
+        self.run_with(features, &mut plain)
+    }
+
+    pub(crate) fn run_with(
+        &mut self,
+        features: &[TValue],
+        exec: Exec<'_>,
+    ) -> Result<[f32; 3], InferError> {
         if features.len() != self.n_cams {
             return Err(InferError::InputLength {
                 input: "features",
@@ -229,8 +250,8 @@ impl HeadRunner {
             .collect();
         let state = &mut self.state;
         let out = match &self.executor {
-            Some(pool) => multithread_tract_scope(pool.clone(), || state.run(inputs)),
-            None => state.run(inputs),
+            Some(pool) => multithread_tract_scope(pool.clone(), || exec(state, inputs)),
+            None => exec(state, inputs),
         }
         .map_err(tract_run_err("head"))?;
         let view = out

@@ -43,6 +43,9 @@ pub enum BundleError {
         expected: String,
         actual: String,
     },
+    /// The bundle's golden sample is unreadable or lacks a tensor.
+    #[error("{path}: not a usable golden sample: {reason}")]
+    Golden { path: PathBuf, reason: String },
     /// tract cannot load, type or optimize the graph.
     #[error("{path}: tract cannot {stage} the graph: {reason}")]
     Tract {

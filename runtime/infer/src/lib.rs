@@ -9,11 +9,15 @@
 pub mod bundle;
 pub mod engine;
 pub mod error;
+pub mod golden;
 pub mod manifest;
+pub mod profile;
 
 pub use bundle::{Bundle, MANIFEST_FILE, MAX_CAMS, feature_input};
 pub use engine::{HeadRunner, HeadTables, MapInputs, TrunkRunner};
 pub use error::{BundleError, InferError};
+pub use golden::Golden;
 pub use manifest::{Manifest, TensorSpec};
+pub use profile::{GraphProfile, OpTime, profile_bundle};
 /// tract's value type, in which the trunk hands its features to the head.
 pub use tract_onnx::prelude::{TValue, Tensor};

@@ -106,3 +106,20 @@ fn every_shipped_graph_loads_in_tract() {
         assert_eq!(b.head_order.len(), b.manifest.n_cams + 6);
     }
 }
+
+#[test]
+fn a_changed_golden_sample_is_named_with_its_hash_field() {
+    let dir = copy();
+    let p = dir.path().join("golden.safetensors");
+    let mut bytes = std::fs::read(shipped().join("golden.safetensors")).unwrap();
+    let n = bytes.len();
+    bytes[n - 1] ^= 0x01;
+    std::fs::write(&p, bytes).unwrap();
+    let bundle = Bundle::open(dir.path()).unwrap();
+    let err = bevloc_infer::Golden::open(&bundle).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("golden.safetensors") && msg.contains("golden.sha256"),
+        "{msg}"
+    );
+}

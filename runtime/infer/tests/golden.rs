@@ -3,29 +3,12 @@
 
 use std::path::{Path, PathBuf};
 
-use bevloc_infer::{Bundle, HeadRunner, HeadTables, TValue, TrunkRunner};
-use safetensors::SafeTensors;
+use bevloc_infer::{Bundle, Golden, HeadRunner, HeadTables, TValue, TrunkRunner};
 
 fn bundle_dir(variant: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../model/artifacts/edge")
         .join(variant)
-}
-
-fn f32s(st: &SafeTensors<'_>, name: &str) -> Vec<f32> {
-    let t = st.tensor(name).unwrap();
-    t.data()
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
-        .collect()
-}
-
-fn i64s(st: &SafeTensors<'_>, name: &str) -> Vec<i64> {
-    let t = st.tensor(name).unwrap();
-    t.data()
-        .chunks_exact(8)
-        .map(|b| i64::from_le_bytes(b.try_into().unwrap()))
-        .collect()
 }
 
 fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
@@ -40,21 +23,16 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
 fn replay(variant: &str, threads: usize) -> (f32, f32, [f32; 3]) {
     let dir = bundle_dir(variant);
     let bundle = Bundle::open(&dir).unwrap();
-    let bytes = std::fs::read(dir.join("golden.safetensors")).unwrap();
-    let st = SafeTensors::deserialize(&bytes).unwrap();
-    let images = st.tensor("images").unwrap().data().to_vec();
-    let feats_ort = f32s(&st, "features");
+    let golden = Golden::open(&bundle).unwrap();
     let n = bundle.manifest.n_cams;
-    let per_cam = images.len() / n;
     let mut trunk = TrunkRunner::new(&bundle).unwrap();
     let mut feats: Vec<TValue> = Vec::new();
     let mut feat_diff = 0f32;
-    let feat_len = feats_ort.len() / n;
     for c in 0..n {
         trunk
             .image_mut()
             .unwrap()
-            .copy_from_slice(&images[c * per_cam..(c + 1) * per_cam]);
+            .copy_from_slice(golden.image(c, n));
         let f = trunk.run().unwrap();
         let got: Vec<f32> = f
             .to_plain_array_view::<f32>()
@@ -62,32 +40,23 @@ fn replay(variant: &str, threads: usize) -> (f32, f32, [f32; 3]) {
             .iter()
             .copied()
             .collect();
-        feat_diff = feat_diff.max(max_abs_diff(
-            &got,
-            &feats_ort[c * feat_len..(c + 1) * feat_len],
-        ));
+        feat_diff = feat_diff.max(max_abs_diff(&got, golden.feature(c, n)));
         feats.push(f);
     }
-    let (index, weight, coverage) = (
-        i64s(&st, "warp_index"),
-        f32s(&st, "warp_weight"),
-        f32s(&st, "coverage"),
-    );
     let tables = HeadTables {
-        index: &index,
-        weight: &weight,
-        coverage: &coverage,
+        index: &golden.warp_index,
+        weight: &golden.warp_weight,
+        coverage: &golden.coverage,
     };
     let mut head = HeadRunner::new(&bundle, &tables, threads).unwrap();
     {
         let m = head.map_inputs_mut().unwrap();
-        m.map.copy_from_slice(&f32s(&st, "map"));
-        m.element_mask.copy_from_slice(&f32s(&st, "element_mask"));
-        m.vector_mask.copy_from_slice(&f32s(&st, "vector_mask"));
+        m.map.copy_from_slice(&golden.map);
+        m.element_mask.copy_from_slice(&golden.element_mask);
+        m.vector_mask.copy_from_slice(&golden.vector_mask);
     }
     let delta = head.run(&feats).unwrap();
-    let delta_ort = f32s(&st, "delta");
-    (feat_diff, max_abs_diff(&delta, &delta_ort), delta)
+    (feat_diff, max_abs_diff(&delta, &golden.delta), delta)
 }
 
 #[test]
