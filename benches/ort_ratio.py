@@ -6,12 +6,15 @@
 1. Runs the criterion bench of the whole step (``cargo bench -p bevloc-benches --bench step
    -- step/``) unless --no-cargo, and reads its medians from target/criterion.
 2. Times onnxruntime (PyPI, CPU provider, 2 intra-op threads) on the same bundle: six trunk
-   calls and one head call on the bundle's golden inputs, median over --runs.
+   calls, the view graph, the view fusion and the head graph on the bundle's golden inputs,
+   median over --runs. bevloc fuses the views in Rust; for onnxruntime the fusion is built
+   here as the ONNX graph the model's exported form used to be (a Gather, Mul and Add per
+   camera and tap, one Div), so that onnxruntime runs all of the network in its own kernels.
 3. Prints both and the ratio onnxruntime / bevloc (above 1: bevloc is faster).
 
 The comparison is conservative for bevloc: its step also decodes, crops and resizes six
 1600x900 frames and queries and encodes the map; onnxruntime gets the 320x128 inputs ready.
-Needs numpy, safetensors and onnxruntime (model/requirements-ci.txt).
+Needs numpy, safetensors, onnx and onnxruntime.
 """
 
 from __future__ import annotations
@@ -31,19 +34,63 @@ from safetensors.numpy import load_file
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def fusion_graph(g: dict[str, np.ndarray], rows_in: int, ch: int) -> bytes:
+    """The view fusion as ONNX, with the golden sample's tables as initializers:
+    topviews [1, R, C] -> bev [1, C, rows, cols]."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    index, weight, coverage = g["warp_index"][0], g["warp_weight"][0], g["coverage"][0]
+    bev_shape = list(g["bev"].shape)
+    n = coverage.shape[0]
+    inits = [numpy_helper.from_array(np.array([rows_in, ch], np.int64), "src_shape"),
+             numpy_helper.from_array(np.array(bev_shape, np.int64), "bev_shape"),
+             numpy_helper.from_array(coverage.reshape(n, 1).astype(np.float32), "coverage")]
+    nodes = [helper.make_node("Reshape", ["topviews", "src_shape"], ["src"])]
+    acc = None
+    for cam in range(index.shape[0]):
+        for k in range(index.shape[1]):
+            tag = f"{cam}_{k}"
+            inits.append(numpy_helper.from_array(index[cam, k].astype(np.int64), f"i{tag}"))
+            inits.append(numpy_helper.from_array(weight[cam, k].reshape(n, 1).astype(np.float32), f"w{tag}"))
+            nodes.append(helper.make_node("Gather", ["src", f"i{tag}"], [f"g{tag}"], axis=0))
+            nodes.append(helper.make_node("Mul", [f"g{tag}", f"w{tag}"], [f"m{tag}"]))
+            if acc is None:
+                acc = f"m{tag}"
+            else:
+                nodes.append(helper.make_node("Add", [acc, f"m{tag}"], [f"a{tag}"]))
+                acc = f"a{tag}"
+    nodes.append(helper.make_node("Div", [acc, "coverage"], ["mean"]))
+    nodes.append(helper.make_node("Transpose", ["mean"], ["mean_t"], perm=[1, 0]))
+    nodes.append(helper.make_node("Reshape", ["mean_t", "bev_shape"], ["bev"]))
+    graph = helper.make_graph(nodes, "view_fusion",
+                              [helper.make_tensor_value_info("topviews", TensorProto.FLOAT, [1, rows_in, ch])],
+                              [helper.make_tensor_value_info("bev", TensorProto.FLOAT, bev_shape)], inits)
+    return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]).SerializeToString()
+
+
 def ort_median_ms(bundle: Path, runs: int, threads: int) -> float:
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
     opts.inter_op_num_threads = 1
-    trunk = ort.InferenceSession(str(bundle / "trunk.onnx"), opts, providers=["CPUExecutionProvider"])
-    head = ort.InferenceSession(str(bundle / "head.onnx"), opts, providers=["CPUExecutionProvider"])
+
+    def sess(model: str | bytes) -> ort.InferenceSession:
+        return ort.InferenceSession(model, opts, providers=["CPUExecutionProvider"])
+
+    trunk, view, head = (sess(str(bundle / f"{n}.onnx")) for n in ("trunk", "view", "head"))
     g = load_file(str(bundle / "golden.safetensors"))
+    feats = {f"feat_{c}": g["features"][0, c][None] for c in range(g["features"].shape[1])}
+    topviews = view.run(["topviews"], feats)[0]
+    fusion = sess(fusion_graph(g, topviews.shape[1], topviews.shape[2]))
+    got = fusion.run(["bev"], {"topviews": topviews})[0]
+    if not np.allclose(got, g["bev"], atol=1e-5):
+        raise SystemExit(f"the ONNX view fusion differs from the golden BEV by {np.abs(got - g['bev']).max():.3g}")
     images = g["images"][0]
-    feeds = {k: g[k] for k in ("warp_index", "warp_weight", "coverage", "map", "element_mask", "vector_mask")}
+    feeds = {k: g[k] for k in ("map", "element_mask", "vector_mask")}
 
     def once() -> None:
-        for c in range(images.shape[0]):
-            feeds[f"feat_{c}"] = trunk.run(["features"], {"image": images[c][None]})[0]
+        feats = {f"feat_{c}": trunk.run(["features"], {"image": images[c][None]})[0] for c in range(images.shape[0])}
+        topviews = view.run(["topviews"], feats)[0]
+        feeds["bev"] = fusion.run(["bev"], {"topviews": topviews})[0]
         head.run(["delta"], feeds)
 
     for _ in range(5):

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use bevloc_calib::Rig;
 use bevloc_capture::{Decoder, FrameSet, FrameSource};
-use bevloc_infer::{Bundle, TrunkRunner};
+use bevloc_infer::{Bundle, Golden, HeadRunner, HeadTables, TValue, Tensor, TrunkRunner};
 use bevloc_preprocess::{PreprocessSpec, Resizer};
 use bevloc_runtime::{Localizer, LocalizerOptions, SimOptions, SimPath, SimSource, from_xyyaw};
 use bevloc_sim::Perturbation;
@@ -74,6 +74,34 @@ fn bench(c: &mut Criterion) {
         g.bench_function(format!("trunk_one_camera/{variant}"), |bch| {
             bch.iter(|| black_box(trunk.run().unwrap()))
         });
+        // The head (view graph, Rust view fusion, head graph) on the golden sample.
+        let golden = Golden::open(&b).unwrap();
+        let n = b.manifest.n_cams;
+        let shape = b.feature_spec().shape.clone();
+        let feats: Vec<TValue> = (0..n)
+            .map(|k| {
+                TValue::from_const(std::sync::Arc::new(
+                    Tensor::from_shape(&shape, golden.feature(k, n)).unwrap(),
+                ))
+            })
+            .collect();
+        let tables = HeadTables {
+            index: &golden.warp_index,
+            weight: &golden.warp_weight,
+            coverage: &golden.coverage,
+        };
+        for threads in [1, 2] {
+            let mut head = HeadRunner::new(&b, &tables, threads).unwrap();
+            {
+                let m = head.map_inputs_mut().unwrap();
+                m.map.copy_from_slice(&golden.map);
+                m.element_mask.copy_from_slice(&golden.element_mask);
+                m.vector_mask.copy_from_slice(&golden.vector_mask);
+            }
+            g.bench_function(format!("head/{variant}/{threads}t"), |bch| {
+                bch.iter(|| black_box(head.run(&feats).unwrap()))
+            });
+        }
     }
     g.finish();
 }

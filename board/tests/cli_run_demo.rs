@@ -72,7 +72,7 @@ fn demo_prints_frames_a_summary_and_overlays() {
 #[test]
 fn a_model_that_does_not_match_its_manifest_is_bad_input() {
     let dir = tempfile::tempdir().unwrap();
-    for f in ["manifest.json", "trunk.onnx", "head.onnx"] {
+    for f in ["manifest.json", "trunk.onnx", "view.onnx", "head.onnx"] {
         std::fs::copy(
             repo().join("model/artifacts/edge/f32").join(f),
             dir.path().join(f),
@@ -101,7 +101,9 @@ fn profile_lists_the_operators_of_both_graphs() {
     let (stdout, stderr) = text(&out);
     assert!(out.status.success(), "{stderr}");
     assert!(
-        stdout.contains("## trunk:") && stdout.contains("## head:"),
+        ["## trunk:", "## view:", "## fusion:", "## head:"]
+            .iter()
+            .all(|g| stdout.contains(g)),
         "{stdout}"
     );
     // The trunk's convolutions are matrix products in tract's optimized plan.

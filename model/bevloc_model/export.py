@@ -1,16 +1,19 @@
-"""ONNX export (opset 17, static shapes) of the trunk and the head, with a parity gate.
+"""ONNX export (opset 17, static shapes) of the trunk, the view and the head, with a parity gate.
 
     python -m bevloc_model.export --checkpoint runs/edge/best.pt --data /work/data/karlsruhe-val \
         --out runs/edge/export
 
-writes ``<out>/f32/{trunk.onnx, head.onnx, manifest.json, golden.safetensors}``. The graphs are
+writes ``<out>/f32/{trunk.onnx, view.onnx, head.onnx, manifest.json, golden.safetensors}``. The graphs are
 first written to temporary names; both are checked against PyTorch on real (or, without
 ``--data``, random) inputs, and only if every delta matches within ``--tol`` (1e-4) are they
 moved into place. Otherwise nothing is written and the exit status is 1.
 
-The trunk is one camera at batch 1 (``image`` -> ``features``); the head takes ``feat_0`` ..
-``feat_5``, ``warp_index``, ``warp_weight``, ``coverage``, ``map``, ``element_mask``,
-``vector_mask`` and returns ``delta``. The auxiliary segmentation head is not exported.
+The trunk is one camera at batch 1 (``image`` -> ``features``); the view graph takes ``feat_0``
+.. ``feat_5`` and returns the six View Relation top views stacked, ``topviews`` [1, cams*T, C];
+the view fusion (bilinear taps, camera mean) is not a graph but the runtime's own loop
+(``onnx_runner.fuse_views`` here); the head takes ``bev`` [1, C, rows, cols], ``map``,
+``element_mask``, ``vector_mask`` and returns ``delta``. The auxiliary segmentation head is
+not exported.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from .data import BevlocDataset, DatasetError, all_pairs, read_index
 from .fold import fold_input_norm
 from .manifest import build_manifest, publish, write_golden, write_json
 from .network import BevLocator, build_model
-from .onnx_runner import (HEAD_MAP_INPUTS, HEAD_OUTPUT, HEAD_TABLE_INPUTS, TRUNK_INPUT, TRUNK_OUTPUT,
+from .onnx_runner import (HEAD_BEV_INPUT, HEAD_MAP_INPUTS, HEAD_OUTPUT, TRUNK_INPUT, TRUNK_OUTPUT, VIEW_OUTPUT,
                           OnnxPair, feature_name, session)
 from .rig import default_rig
 from .warp import warp_tables_numpy
@@ -46,23 +49,41 @@ class ExportError(RuntimeError):
     pass
 
 
-class _HeadGraph(nn.Module):
-    """The head with positional inputs, returning delta only."""
+class _ViewGraph(nn.Module):
+    """The View Relation maps of all cameras: feature maps -> stacked top views."""
 
     def __init__(self, model: BevLocator) -> None:
         super().__init__()
         self.head = model.head
 
-    def forward(self, *args: torch.Tensor) -> torch.Tensor:
-        return self.head(*args)
+    def forward(self, *feats: torch.Tensor) -> torch.Tensor:
+        return self.head.stacked_topviews(list(feats))
 
 
-def head_input_names(n_cams: int) -> list[str]:
-    return [feature_name(c) for c in range(n_cams)] + list(HEAD_TABLE_INPUTS) + list(HEAD_MAP_INPUTS)
+class _HeadGraph(nn.Module):
+    """The head from the fused BEV grid, returning delta only."""
+
+    def __init__(self, model: BevLocator) -> None:
+        super().__init__()
+        self.head = model.head
+
+    def forward(self, bev: torch.Tensor, m: torch.Tensor, em: torch.Tensor, vm: torch.Tensor) -> torch.Tensor:
+        return self.head.from_bev(bev, m, em, vm).delta
+
+
+GRAPHS = ("trunk.onnx", "view.onnx", "head.onnx")
+
+
+def view_input_names(n_cams: int) -> list[str]:
+    return [feature_name(c) for c in range(n_cams)]
+
+
+def head_input_names() -> list[str]:
+    return [HEAD_BEV_INPUT, *HEAD_MAP_INPUTS]
 
 
 def export_graphs(model: BevLocator, folder: Path) -> None:
-    """Writes ``trunk.onnx`` and ``head.onnx`` (eval mode, float32, opset 17, static shapes)."""
+    """Writes the three graphs (eval mode, float32, opset 17, static shapes)."""
     model = model.eval().float()
     folder.mkdir(parents=True, exist_ok=True)
     with torch.no_grad(), warnings.catch_warnings():
@@ -76,12 +97,18 @@ def export_graphs(model: BevLocator, folder: Path) -> None:
         from .macs import example_head_inputs
 
         ex = example_head_inputs(model)
-        torch.onnx.export(_HeadGraph(model), ex, str(folder / "head.onnx"),
-                          input_names=head_input_names(model.cfg.input.n_cams), output_names=[HEAD_OUTPUT],
+        n = model.cfg.input.n_cams
+        feats, (index, weight, coverage, m, em, vm) = ex[:n], ex[n:]
+        torch.onnx.export(_ViewGraph(model), feats, str(folder / "view.onnx"),
+                          input_names=view_input_names(n), output_names=[VIEW_OUTPUT],
+                          opset_version=OPSET, do_constant_folding=True, dynamo=False)
+        bev = model.head.vfm.fuse(model.head.stacked_topviews(list(feats)), index, weight, coverage)
+        torch.onnx.export(_HeadGraph(model), (bev, m, em, vm), str(folder / "head.onnx"),
+                          input_names=head_input_names(), output_names=[HEAD_OUTPUT],
                           opset_version=OPSET, do_constant_folding=True, dynamo=False)
     import onnx
 
-    for name in ("trunk.onnx", "head.onnx"):
+    for name in GRAPHS:
         g = onnx.load(str(folder / name))
         onnx.checker.check_model(g)
         bad = sorted({n.op_type for n in g.graph.node if n.op_type in FORBIDDEN_OPS})
@@ -159,17 +186,18 @@ def golden_arrays(model_or_none: BevLocator | None, pair: OnnxPair, samples: lis
     """Inputs, intermediate tensors and outputs of a few samples, for the runtime's parity tests."""
     rows: dict[str, list[np.ndarray]] = {k: [] for k in (
         "images", "vehicle_from_camera", "warp_index", "warp_weight", "coverage", "features", "map",
-        "element_mask", "vector_mask", "delta", "target")}
+        "element_mask", "vector_mask", "bev", "delta", "target")}
     torch_deltas = []
     for s in samples:
         t = warp_tables_numpy(s["vehicle_from_camera"], spec)
         f = pair.features(s["images"])
-        d = pair.delta(pair.head_feeds(f, t, s["map"], s["element_mask"], s["vector_mask"]))
+        feeds = pair.head_feeds(f, t, s["map"], s["element_mask"], s["vector_mask"])
+        d = pair.delta(feeds)
         for key, v in (("images", s["images"]), ("vehicle_from_camera", s["vehicle_from_camera"]),
                        ("warp_index", t.index), ("warp_weight", t.weight), ("coverage", t.coverage),
                        ("features", np.concatenate(f, axis=0)), ("map", s["map"]),
                        ("element_mask", s["element_mask"]), ("vector_mask", s["vector_mask"]),
-                       ("delta", d), ("target", s["target"])):
+                       ("bev", feeds[HEAD_BEV_INPUT][0]), ("delta", d), ("target", s["target"])):
             rows[key].append(np.asarray(v))
         if model_or_none is not None:
             torch_deltas.append(torch_reference(model_or_none, s)[1])
@@ -218,9 +246,11 @@ def main(argv: list[str] | None = None) -> int:
             tmp = Path(tmpd)
             export_graphs(model, tmp)
             samples = sample_inputs(model, args.data, max(args.parity_samples, args.golden_samples), args.seed)
-            pair = OnnxPair(session(tmp / "trunk.onnx"), session(tmp / "head.onnx"), model.cfg.input.n_cams,
-                            model.cfg.input.layout, {"normalization": {"mean": model.cfg.input.mean,
-                                                                       "std": model.cfg.input.std}})
+            g = model.cfg.bev
+            pair = OnnxPair(session(tmp / "trunk.onnx"), session(tmp / "view.onnx"), session(tmp / "head.onnx"),
+                            model.cfg.input.n_cams, model.cfg.input.layout,
+                            {"normalization": {"mean": model.cfg.input.mean, "std": model.cfg.input.std},
+                             "bev_grid": {"rows": g.rows, "cols": g.cols}})
             par = parity(model, pair, samples[: args.parity_samples])
             err = par["max_abs_delta_diff"]
             summary = {k: v for k, v in par.items() if not k.startswith("deltas")}

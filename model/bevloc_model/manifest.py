@@ -1,6 +1,6 @@
 """Artifact manifests and golden vectors.
 
-Every exported variant folder (``f32``, ``int8-qdq``, ``int8-qop``) holds ``trunk.onnx``,
+Every exported variant folder (``f32``, ``int8-qdq``, ``int8-qop``) holds ``trunk.onnx``, ``view.onnx``,
 ``head.onnx``, ``manifest.json`` and ``golden.safetensors``. The manifest says everything the
 runtime needs to feed the graphs and to trust them: sha256 of each file, input and output
 names, shapes and dtypes, the image normalisation, the BEV grid, the warp grid spec, the rig
@@ -26,7 +26,7 @@ from .config import ModelConfig, to_dict
 from .digest import sha256
 
 MANIFEST_FORMAT = "bevloc-model-manifest"
-MANIFEST_VERSION = 1
+MANIFEST_VERSION = 2  # 2: view.onnx; the head starts at the fused BEV grid
 
 _ONNX_DTYPES = {1: "float32", 2: "uint8", 3: "int8", 6: "int32", 7: "int64", 10: "float16", 11: "float64", 16: "bfloat16"}
 
@@ -64,7 +64,7 @@ def build_manifest(variant: str, folder: Path, cfg: ModelConfig, feat_shape: tup
                    data_index: dict[str, Any] | None, parity: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
     """The manifest dict of a variant folder (files must already be in place)."""
     files = {}
-    for role in ("trunk", "head"):
+    for role in ("trunk", "view", "head"):
         p = folder / f"{role}.onnx"
         files[role] = {"file": p.name, "sha256": sha256(p), "bytes": p.stat().st_size, **graph_io(p)}
     inp = cfg.input

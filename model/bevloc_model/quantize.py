@@ -4,11 +4,12 @@
         --calib-samples 256
 
 reads ``<export>/f32/`` and writes ``<export>/int8-qdq/`` and ``<export>/int8-qop/`` (same
-files as f32: trunk.onnx, head.onnx, manifest.json, golden.safetensors).
+files as f32: trunk.onnx, view.onnx, head.onnx, manifest.json, golden.safetensors).
 
 Calibration: MinMax over ``--calib-samples`` real (sample, perturbation) pairs spread over the
-dataset: each camera image for the trunk, and the head's real inputs (the f32 trunk's features,
-the sample's warp tables and map) for the head. Weights are int8 per channel, activations
+dataset: each camera image for the trunk, the f32 trunk's features for the view graph, and the
+head's real inputs (those features' top views fused with the sample's warp tables, and its map)
+for the head. Weights are int8 per channel, activations
 uint8 per tensor.
 
 Only Conv and weight MatMuls are quantized (see ``activation_matmuls`` and ``QUANT_OPS`` for
@@ -78,6 +79,11 @@ def trunk_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]])
             yield {"image": pair.trunk_input(imgs[c])}
 
 
+def view_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]]) -> Iterator[dict[str, np.ndarray]]:
+    for i, _ in pairs:
+        yield pair.view_feeds(pair.features(ds.read(i, ("images",))["images"]))
+
+
 def head_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], spec: WarpSpec
                ) -> Iterator[dict[str, np.ndarray]]:
     for p in pairs:
@@ -131,8 +137,10 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory(dir=args.export) as tmpd:
             tmp = Path(tmpd)
             quantize_one(f32 / "trunk.onnx", tmp / "trunk.onnx", _Reader(trunk_feeds(ref, ds, calib)), FORMATS[name])
+            quantize_one(f32 / "view.onnx", tmp / "view.onnx", _Reader(view_feeds(ref, ds, calib)), FORMATS[name])
             quantize_one(f32 / "head.onnx", tmp / "head.onnx", _Reader(head_feeds(ref, ds, calib, spec)), FORMATS[name])
-            q = OnnxPair(session(tmp / "trunk.onnx"), session(tmp / "head.onnx"), ref.n_cams, ref.layout, man)
+            q = OnnxPair(session(tmp / "trunk.onnx"), session(tmp / "view.onnx"), session(tmp / "head.onnx"),
+                         ref.n_cams, ref.layout, man)
             diffs, golden_rows = [], []
             for p in check:
                 it = {k: v.numpy() for k, v in ds[p].items()}

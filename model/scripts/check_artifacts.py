@@ -7,7 +7,7 @@ For every variant folder (one holding ``manifest.json``) under the given root:
 2. the graphs' input and output names, shapes and dtypes, as onnxruntime reads them, are the
    manifest's;
 3. the golden vectors replay: the trunk on each golden camera image gives the golden features,
-   and the head on the golden features, warp tables and map gives the golden delta, within the
+   the view graph on them, fused with the warp tables, the golden BEV grid, and the head on the golden BEV grid and map the golden delta, within the
    variant's tolerance (f32: 1e-4 on delta, as the export's parity gate; int8: 1e-3, since
    onnxruntime's int8 kernels may round differently on another CPU's instruction set);
 4. every metric the manifest records names the command that measured it.
@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -26,8 +27,8 @@ from safetensors.numpy import load_file
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # onnx_runner, digest: numpy + onnxruntime only
 from bevloc_model.digest import sha256  # noqa: E402
-from bevloc_model.onnx_runner import (HEAD_OUTPUT, TRUNK_INPUT, TRUNK_OUTPUT, OnnxPair,  # noqa: E402
-                                      feature_name)
+from bevloc_model.onnx_runner import (HEAD_BEV_INPUT, HEAD_OUTPUT, TRUNK_INPUT, TRUNK_OUTPUT,  # noqa: E402
+                                      OnnxPair, fuse_views)
 
 DELTA_TOL = {"f32": 1e-4}
 DELTA_TOL_INT8 = 1e-3
@@ -57,7 +58,7 @@ def check_files(folder: Path, man: dict[str, Any]) -> list[str]:
 
 def check_io(folder: Path, man: dict[str, Any], pair: OnnxPair) -> list[str]:
     errs = []
-    for role, sess in (("trunk", pair.trunk), ("head", pair.head)):
+    for role, sess in (("trunk", pair.trunk), ("view", pair.view), ("head", pair.head)):
         spec = man["files"][role]
         for kind, got in (("inputs", sess.get_inputs()), ("outputs", sess.get_outputs())):
             want = [(v["name"], list(v["shape"]), v["dtype"]) for v in spec[kind]]
@@ -84,10 +85,15 @@ def check_golden(folder: Path, man: dict[str, Any], pair: OnnxPair) -> tuple[lis
             if d > ftol:
                 errs.append(f"{folder}: golden sample {s} camera {c}: features differ by {d:.3g} > {ftol}")
             feats.append(g["features"][s, c][None])  # the head is checked on the golden features
-        feeds = {feature_name(c): f for c, f in enumerate(feats)}
-        feeds.update({"warp_index": g["warp_index"][s][None], "warp_weight": g["warp_weight"][s][None],
-                      "coverage": g["coverage"][s][None], "map": g["map"][s][None],
-                      "element_mask": g["element_mask"][s][None], "vector_mask": g["vector_mask"][s][None]})
+        # The view graph on the golden features, fused with the golden tables.
+        tables = SimpleNamespace(index=g["warp_index"][s], weight=g["warp_weight"][s], coverage=g["coverage"][s])
+        bev = fuse_views(pair.topviews(feats), tables, g["bev"][s].shape[1:])
+        d = float(np.abs(bev[0] - g["bev"][s]).max())
+        worst_f = max(worst_f, d)
+        if d > ftol:
+            errs.append(f"{folder}: golden sample {s}: the fused BEV differs by {d:.3g} > {ftol}")
+        feeds = {HEAD_BEV_INPUT: g["bev"][s][None], "map": g["map"][s][None],
+                 "element_mask": g["element_mask"][s][None], "vector_mask": g["vector_mask"][s][None]}
         delta = pair.head.run([HEAD_OUTPUT], feeds)[0][0]
         d = float(np.abs(delta - g["delta"][s]).max())
         worst_d = max(worst_d, d)

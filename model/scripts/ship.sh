@@ -22,7 +22,7 @@ dst="model/artifacts/$name"
 rm -rf "$dst"; mkdir -p "$dst"
 for v in f32 int8-qop; do
   mkdir -p "$dst/$v"
-  cp "$exp/$v"/{trunk.onnx,head.onnx,manifest.json,golden.safetensors} "$dst/$v/"
+  cp "$exp/$v"/{trunk.onnx,view.onnx,head.onnx,manifest.json,golden.safetensors} "$dst/$v/"
   cp "$exp/eval-tokyo-$v"/{metrics.json,metrics.md,error_cdf.png} "$dst/$v/"
 done
 du -sh "$dst"

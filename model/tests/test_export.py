@@ -41,15 +41,18 @@ def test_export_parity_and_manifest(tmp_path: Path, tiny_ckpt: Path, synth_data:
                         "--parity-samples", "4"]) == 0
     man = json.loads((out / "f32" / "manifest.json").read_text())
     assert man["parity"]["passed"] and man["parity"]["max_abs_delta_diff"] < 1e-4
-    assert man["files"]["trunk"]["opset"] == 17 and man["files"]["head"]["opset"] == 17
-    head_ops = man["files"]["head"]["ops"]
-    assert "GridSample" not in head_ops and "Gather" in head_ops
+    assert all(man["files"][r]["opset"] == 17 for r in ("trunk", "view", "head"))
+    assert man["version"] == 2
+    for role in ("view", "head"):
+        assert "GridSample" not in man["files"][role]["ops"]
+    # The view fusion is the runtime's loop, not a graph: no Gather of warp taps in the head.
+    assert [i["name"] for i in man["files"]["view"]["inputs"]] == [f"feat_{c}" for c in range(6)]
+    assert [o["name"] for o in man["files"]["view"]["outputs"]] == ["topviews"]
     names = [i["name"] for i in man["files"]["head"]["inputs"]]
-    assert names == [f"feat_{c}" for c in range(6)] + ["warp_index", "warp_weight", "coverage", "map",
-                                                        "element_mask", "vector_mask"]
+    assert names == ["bev", "map", "element_mask", "vector_mask"]
     assert man["files"]["trunk"]["inputs"] == [{"name": "image", "dtype": "uint8", "shape": [1, 128, 320, 3]}]
     # static shapes everywhere
-    for role in ("trunk", "head"):
+    for role in ("trunk", "view", "head"):
         g = onnx.load(str(out / "f32" / f"{role}.onnx"))
         for v in [*g.graph.input, *g.graph.output]:
             assert all(d.HasField("dim_value") for d in v.type.tensor_type.shape.dim)
@@ -63,6 +66,7 @@ def test_export_parity_and_manifest(tmp_path: Path, tiny_ckpt: Path, synth_data:
         feats = pair.features(gold["images"][s])
         d = pair.delta(pair.head_feeds(feats, t, gold["map"][s], gold["element_mask"][s], gold["vector_mask"][s]))
         np.testing.assert_allclose(d, gold["delta"][s], atol=1e-6)
+        np.testing.assert_allclose(pair.bev(feats, t)[0], gold["bev"][s], atol=1e-6)
         np.testing.assert_allclose(gold["delta_torch"][s], gold["delta"][s], atol=1e-4)
 
 

@@ -432,6 +432,9 @@ impl Localizer {
         let t_head = Instant::now();
         let d = self.head.run(&features)?;
         latency.head_ms = t_head.elapsed().as_secs_f64() * 1e3;
+        let stages = self.head.stages();
+        latency.view_ms = stages.view_ms;
+        latency.fusion_ms = stages.fusion_ms;
         let delta = [f64::from(d[0]), f64::from(d[1]), f64::from(d[2])];
         let refined = to_xyyaw(&refine(initial, delta));
         let status = if missing.is_empty() && !set.unsynchronized {

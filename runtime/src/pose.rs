@@ -50,8 +50,12 @@ pub struct Latency {
     pub trunk_ms: f64,
     /// Map query and encoding.
     pub map_ms: f64,
-    /// The head.
+    /// The head: view graph, view fusion and head graph.
     pub head_ms: f64,
+    /// Of `head_ms`: the view graph (the cameras' View Relation maps).
+    pub view_ms: f64,
+    /// Of `head_ms`: the view fusion (Rust).
+    pub fusion_ms: f64,
     /// The whole step.
     pub total_ms: f64,
 }

@@ -66,6 +66,15 @@ class Head(nn.Module):
     def run(self, feats: list[torch.Tensor], index: torch.Tensor, weight: torch.Tensor, coverage: torch.Tensor,
             m: torch.Tensor, element_mask: torch.Tensor, vector_mask: torch.Tensor, with_aux: bool = False) -> HeadOutput:
         bev = self.vfm(self.vrm(feats), index, weight, coverage)
+        return self.from_bev(bev, m, element_mask, vector_mask, with_aux)
+
+    def stacked_topviews(self, feats: list[torch.Tensor]) -> torch.Tensor:
+        """The view graph: per-camera feature maps -> top views stacked [B, cams*T, C]."""
+        return self.vfm.stack(self.vrm(feats))
+
+    def from_bev(self, bev: torch.Tensor, m: torch.Tensor, element_mask: torch.Tensor,
+                 vector_mask: torch.Tensor, with_aux: bool = False) -> HeadOutput:
+        """Everything after the view fusion: BEV [B, C, rows, cols] and the map -> pose."""
         seg = self.seg(bev) if (with_aux and self.seg is not None) else None
         r = self.reduction(bev)
         tokens = r.reshape(-1, r.shape[1], self.token_hw[0] * self.token_hw[1]).transpose(1, 2)  # [B, N, d]

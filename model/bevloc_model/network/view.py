@@ -49,10 +49,21 @@ class ViewFusion(nn.Module):
                 coverage: torch.Tensor) -> torch.Tensor:
         """``index`` i64 [B, n_cams, 4, N] (flat into the concatenated top views of one sample),
         ``weight`` f32 [B, n_cams, 4, N], ``coverage`` f32 [B, N] (>= 1)."""
-        b, ch, t = topviews[0].shape
+        return self.fuse(self.stack(topviews), index, weight, coverage)
+
+    def stack(self, topviews: list[torch.Tensor]) -> torch.Tensor:
+        """Top views [B, C, T] x n_cams -> [B, cams*T, C]: rows of C contiguous floats, so that
+        each tap is one row gather. This is the exported view graph's output; the runtime does
+        the fusion below in Rust (tract's Gather was a third of the head)."""
+        return torch.cat(topviews, dim=2).transpose(1, 2)
+
+    def fuse(self, stacked: torch.Tensor, index: torch.Tensor, weight: torch.Tensor,
+             coverage: torch.Tensor) -> torch.Tensor:
+        """[B, cams*T, C] + tables -> ego BEV [B, C, rows, cols]."""
+        b, rows_in, ch = stacked.shape
+        t = rows_in // self.n_cams
         n = index.shape[-1]
-        # [B, cams*T, C] rows of C contiguous floats: each tap is one row gather.
-        src = torch.cat(topviews, dim=2).transpose(1, 2).reshape(b * self.n_cams * t, ch)
+        src = stacked.reshape(b * self.n_cams * t, ch)
         offset = (torch.arange(b, device=index.device, dtype=index.dtype) * (self.n_cams * t)).view(b, 1, 1, 1)
         flat = index + offset
         if self.training:

@@ -24,8 +24,10 @@ pub const MANIFEST_FILE: &str = "manifest.json";
 /// The trunk's input and output names.
 pub const TRUNK_INPUT: &str = "image";
 pub const TRUNK_OUTPUT: &str = "features";
-/// The head's non-feature inputs, in the order the engine feeds them after `feat_k`.
-pub const HEAD_TABLE_INPUTS: [&str; 3] = ["warp_index", "warp_weight", "coverage"];
+/// The view graph's output (its inputs are `feat_k`).
+pub const VIEW_OUTPUT: &str = "topviews";
+/// The head's inputs, in the order the engine feeds them.
+pub const HEAD_BEV_INPUT: &str = "bev";
 pub const HEAD_MAP_INPUTS: [&str; 3] = ["map", "element_mask", "vector_mask"];
 pub const HEAD_OUTPUT: &str = "delta";
 
@@ -40,14 +42,17 @@ pub fn feature_input(k: usize) -> String {
 /// A runnable, optimized tract graph.
 pub type Plan = Arc<TypedRunnableModel>;
 
-/// A checked bundle with its two plans.
+/// A checked bundle with its three plans.
 #[derive(Debug, Clone)]
 pub struct Bundle {
     pub dir: PathBuf,
     pub manifest: Manifest,
     pub trunk: Plan,
+    pub view: Plan,
     pub head: Plan,
-    /// Head input positions, in the engine's feed order (`feat_0..`, tables, map inputs).
+    /// View graph input positions, in the engine's feed order (`feat_0..`).
+    pub view_order: Vec<usize>,
+    /// Head input positions, in the engine's feed order (`bev`, then the map inputs).
     pub head_order: Vec<usize>,
     /// Wall time of [`Bundle::open`], milliseconds (hashing, parsing, optimizing).
     pub load_ms: f64,
@@ -68,32 +73,23 @@ impl Bundle {
                 reason: e.to_string(),
             })?;
         check_manifest(&manifest, &manifest_path)?;
-        let trunk_path = dir.join(&manifest.files.trunk.file);
-        let head_path = dir.join(&manifest.files.head.file);
-        check_file(&trunk_path, &manifest.files.trunk, "files.trunk")?;
-        check_file(&head_path, &manifest.files.head, "files.head")?;
-        let (trunk, _) = load_graph(&trunk_path, &manifest.files.trunk, "files.trunk")?;
-        let (head, head_inputs) = load_graph(&head_path, &manifest.files.head, "files.head")?;
-        let wanted: Vec<String> = (0..manifest.n_cams)
-            .map(feature_input)
-            .chain(HEAD_TABLE_INPUTS.iter().map(|s| s.to_string()))
-            .chain(HEAD_MAP_INPUTS.iter().map(|s| s.to_string()))
+        let files = &manifest.files;
+        let trunk_path = dir.join(&files.trunk.file);
+        let view_path = dir.join(&files.view.file);
+        let head_path = dir.join(&files.head.file);
+        check_file(&trunk_path, &files.trunk, "files.trunk")?;
+        check_file(&view_path, &files.view, "files.view")?;
+        check_file(&head_path, &files.head, "files.head")?;
+        let (trunk, _) = load_graph(&trunk_path, &files.trunk, "files.trunk")?;
+        let (view, view_inputs) = load_graph(&view_path, &files.view, "files.view")?;
+        let (head, head_inputs) = load_graph(&head_path, &files.head, "files.head")?;
+        let view_wanted: Vec<String> = (0..manifest.n_cams).map(feature_input).collect();
+        let view_order = feed_order(&view_path, "files.view.inputs", &view_inputs, &view_wanted)?;
+        let head_wanted: Vec<String> = std::iter::once(HEAD_BEV_INPUT)
+            .chain(HEAD_MAP_INPUTS)
+            .map(str::to_string)
             .collect();
-        let head_order = wanted
-            .iter()
-            .map(|w| {
-                head_inputs
-                    .iter()
-                    .position(|n| n == w)
-                    .ok_or_else(|| BundleError::GraphInterface {
-                        path: head_path.clone(),
-                        what: "inputs",
-                        field: "files.head.inputs".into(),
-                        expected: format!("an input named {w}"),
-                        actual: format!("{head_inputs:?}"),
-                    })
-            })
-            .collect::<Result<Vec<_>, _>>()?;
+        let head_order = feed_order(&head_path, "files.head.inputs", &head_inputs, &head_wanted)?;
         let load_ms = started.elapsed().as_secs_f64() * 1e3;
         log::info!(
             "model {} ({}) from {}: loaded and checked in {load_ms:.0} ms",
@@ -105,7 +101,9 @@ impl Bundle {
             dir: dir.to_path_buf(),
             manifest,
             trunk,
+            view,
             head,
+            view_order,
             head_order,
             load_ms,
         })
@@ -130,6 +128,30 @@ impl Bundle {
             .iter()
             .find(|t| t.name == name)
     }
+}
+
+/// The position of each wanted input among the graph's inputs.
+fn feed_order(
+    path: &Path,
+    field: &str,
+    inputs: &[String],
+    wanted: &[String],
+) -> Result<Vec<usize>, BundleError> {
+    wanted
+        .iter()
+        .map(|w| {
+            inputs
+                .iter()
+                .position(|n| n == w)
+                .ok_or_else(|| BundleError::GraphInterface {
+                    path: path.to_path_buf(),
+                    what: "inputs",
+                    field: field.into(),
+                    expected: format!("an input named {w}"),
+                    actual: format!("{inputs:?}"),
+                })
+        })
+        .collect()
 }
 
 fn field_err(path: &Path, field: &str, reason: String) -> BundleError {
@@ -210,61 +232,39 @@ fn check_manifest(m: &Manifest, path: &Path) -> Result<(), BundleError> {
             ),
         ));
     }
-    let cells = m.bev_grid.rows * m.bev_grid.cols;
-    let mut head_wanted: Vec<(String, &str, Vec<usize>)> = (0..m.n_cams)
+    let view = &m.files.view;
+    let view_wanted: Vec<(String, &str, Vec<usize>)> = (0..m.n_cams)
         .map(|k| (feature_input(k), "float32", features.shape.clone()))
         .collect();
-    head_wanted.push(("warp_index".into(), "int64", vec![1, m.n_cams, 4, cells]));
-    head_wanted.push(("warp_weight".into(), "float32", vec![1, m.n_cams, 4, cells]));
-    head_wanted.push(("coverage".into(), "float32", vec![1, cells]));
+    expect_named(path, "files.view.inputs", &view.inputs, &view_wanted)?;
+    let channels = features.shape.get(1).copied().unwrap_or(0);
+    let cells_per_view = m.warp.topview_rows * m.warp.topview_cols;
+    expect_io(
+        path,
+        "files.view.outputs",
+        &view.outputs,
+        &[(
+            VIEW_OUTPUT,
+            "float32",
+            vec![1, m.n_cams * cells_per_view, channels],
+        )],
+    )?;
     let head = &m.files.head;
-    for (name, dtype, shape) in &head_wanted {
-        let found = head.inputs.iter().find(|t| &t.name == name);
-        match found {
-            Some(t) if t.dtype == *dtype && t.shape == *shape => {}
-            Some(t) => {
-                return Err(field_err(
-                    path,
-                    &format!("files.head.inputs.{name}"),
-                    format!(
-                        "expected {dtype} {shape:?}, found {} {:?}",
-                        t.dtype, t.shape
-                    ),
-                ));
-            }
-            None => {
-                return Err(field_err(
-                    path,
-                    "files.head.inputs",
-                    format!("no input named {name}"),
-                ));
-            }
-        }
-    }
+    let mut head_wanted: Vec<(String, &str, Vec<usize>)> = vec![(
+        HEAD_BEV_INPUT.into(),
+        "float32",
+        vec![1, channels, m.bev_grid.rows, m.bev_grid.cols],
+    )];
     for name in HEAD_MAP_INPUTS {
-        if !head
+        let shape = head
             .inputs
             .iter()
-            .any(|t| t.name == name && t.dtype == "float32")
-        {
-            return Err(field_err(
-                path,
-                "files.head.inputs",
-                format!("no float32 input named {name}"),
-            ));
-        }
+            .find(|t| t.name == name)
+            .map(|t| t.shape.clone())
+            .unwrap_or_default();
+        head_wanted.push((name.into(), "float32", shape));
     }
-    if head.inputs.len() != head_wanted.len() + HEAD_MAP_INPUTS.len() {
-        return Err(field_err(
-            path,
-            "files.head.inputs",
-            format!(
-                "expected {} inputs, found {}",
-                head_wanted.len() + HEAD_MAP_INPUTS.len(),
-                head.inputs.len()
-            ),
-        ));
-    }
+    expect_named(path, "files.head.inputs", &head.inputs, &head_wanted)?;
     let out_ok = head.outputs.len() == 1
         && head.outputs[0].name == HEAD_OUTPUT
         && head.outputs[0].dtype == "float32"
@@ -277,6 +277,39 @@ fn check_manifest(m: &Manifest, path: &Path) -> Result<(), BundleError> {
                 "expected one float32 {HEAD_OUTPUT} [1, 3], found {:?}",
                 head.outputs
             ),
+        ));
+    }
+    Ok(())
+}
+
+/// `found` holds exactly the `wanted` tensors, in any order (the engine feeds by name).
+fn expect_named(
+    path: &Path,
+    field: &str,
+    found: &[TensorSpec],
+    wanted: &[(String, &str, Vec<usize>)],
+) -> Result<(), BundleError> {
+    for (name, dtype, shape) in wanted {
+        match found.iter().find(|t| &t.name == name) {
+            Some(t) if t.dtype == *dtype && t.shape == *shape => {}
+            Some(t) => {
+                return Err(field_err(
+                    path,
+                    &format!("{field}.{name}"),
+                    format!(
+                        "expected {dtype} {shape:?}, found {} {:?}",
+                        t.dtype, t.shape
+                    ),
+                ));
+            }
+            None => return Err(field_err(path, field, format!("no input named {name}"))),
+        }
+    }
+    if found.len() != wanted.len() {
+        return Err(field_err(
+            path,
+            field,
+            format!("expected {} inputs, found {}", wanted.len(), found.len()),
         ));
     }
     Ok(())

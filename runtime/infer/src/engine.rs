@@ -6,21 +6,24 @@
 //! a run (every node's output, per tract's design) is its own, and constant per run.
 
 use std::sync::Arc;
+use std::time::Instant;
 
 use tract_linalg::multithread::{Executor, multithread_tract_scope};
 use tract_onnx::prelude::*;
 
-use crate::bundle::{Bundle, Plan};
+use crate::bundle::{Bundle, HEAD_BEV_INPUT, HEAD_MAP_INPUTS, Plan};
 use crate::error::{BundleError, InferError};
+use crate::fusion::ViewFusion;
 
 /// The state tract keeps between runs of one plan.
 pub(crate) type State = TypedSimpleState;
 
 /// How a runner hands its inputs to tract: a plain run, or one with a per-node hook
-/// (`crate::profile`).
-pub(crate) type Exec<'e> = &'e mut dyn FnMut(&mut State, TVec<TValue>) -> TractResult<TVec<TValue>>;
+/// (`crate::profile`). The first argument names the graph.
+pub(crate) type Exec<'e> =
+    &'e mut dyn FnMut(&'static str, &mut State, TVec<TValue>) -> TractResult<TVec<TValue>>;
 
-fn plain(state: &mut State, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+fn plain(_: &'static str, state: &mut State, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
     state.run(inputs)
 }
 
@@ -92,6 +95,7 @@ impl TrunkRunner {
 
     pub(crate) fn run_with(&mut self, exec: Exec<'_>) -> Result<TValue, InferError> {
         let mut out = exec(
+            "trunk",
             &mut self.state,
             tvec![TValue::from_const(self.image.clone())],
         )
@@ -123,82 +127,108 @@ pub struct MapInputs<'a> {
     pub vector_mask: &'a mut [f32],
 }
 
-/// The head: all cameras' features, the warp tables and the map tensor in; the pose offset
-/// `init_from_true` (dx m, dy m, dyaw rad) out.
+/// The head: all cameras' feature maps and the map tensor in, the pose offset
+/// `init_from_true` (dx m, dy m, dyaw rad) out. It runs the view graph (the six View Relation
+/// maps), the view fusion in Rust ([`ViewFusion`], with the rig's tables) and the head graph.
 pub struct HeadRunner {
-    state: State,
+    view: State,
+    head: State,
     n_cams: usize,
-    /// Graph input position -> feed position (features, tables, map inputs).
-    feed_of_input: Vec<usize>,
-    tables: [Arc<Tensor>; 3],
-    map: [Arc<Tensor>; 3],
-    /// tract's pool for the head's matrix products; `None` runs on the calling thread.
+    /// View graph input position -> camera.
+    view_feed: Vec<usize>,
+    /// Head graph input position -> feed position (bev, then the map inputs).
+    head_feed: Vec<usize>,
+    fusion: ViewFusion,
+    /// `[bev, map, element_mask, vector_mask]`, refilled in place each frame.
+    inputs: [Arc<Tensor>; 4],
+    /// tract's pool for the matrix products; `None` runs on the calling thread.
     executor: Option<Executor>,
+    stages: HeadStages,
 }
 
-fn tensor_from<T: Datum + Copy>(
-    data: &[T],
-    shape: &[usize],
-    input: &'static str,
-) -> Result<Arc<Tensor>, InferError> {
-    let expected: usize = shape.iter().product();
-    if data.len() != expected {
-        return Err(InferError::InputLength {
-            input,
-            expected,
-            actual: data.len(),
-        });
+/// Wall time of the last [`HeadRunner::run`], by stage, milliseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct HeadStages {
+    pub view_ms: f64,
+    pub fusion_ms: f64,
+    pub head_ms: f64,
+}
+
+fn input_order(order: &[usize]) -> Vec<usize> {
+    let mut feed_of_input = vec![0; order.len()];
+    for (feed, &input) in order.iter().enumerate() {
+        feed_of_input[input] = feed;
     }
-    Tensor::from_shape(shape, data)
-        .map(Arc::new)
-        .map_err(tract_run_err("head"))
+    feed_of_input
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
 }
 
 impl HeadRunner {
-    /// A session of the bundle's head with the rig's tables and zeroed map inputs. `threads`
-    /// above 1 gives tract a pool of that many threads for the head's matrix products.
+    /// Sessions of the bundle's view and head graphs, the view fusion of the rig's tables,
+    /// and zeroed inputs. `threads` above 1 gives tract a pool of that many threads for the
+    /// matrix products.
     pub fn new(
         bundle: &Bundle,
         tables: &HeadTables<'_>,
         threads: usize,
     ) -> Result<HeadRunner, InferError> {
-        let path = bundle.dir.join(&bundle.manifest.files.head.file);
-        let state = spawn(&bundle.head, &path).map_err(|e| InferError::Run {
-            graph: "head",
-            reason: e.to_string(),
-        })?;
-        let spec = |name: &str| {
-            bundle
-                .head_input(name)
-                .map(|s| s.shape.clone())
-                .ok_or(InferError::Run {
-                    graph: "head",
-                    reason: format!("no input {name}"),
-                })
+        let session = |plan: &crate::bundle::Plan, file: &str| {
+            spawn(plan, &bundle.dir.join(file)).map_err(|e| InferError::Run {
+                graph: "head",
+                reason: e.to_string(),
+            })
         };
-        let tables = [
-            tensor_from(tables.index, &spec("warp_index")?, "warp_index")?,
-            tensor_from(tables.weight, &spec("warp_weight")?, "warp_weight")?,
-            tensor_from(tables.coverage, &spec("coverage")?, "coverage")?,
-        ];
+        let files = &bundle.manifest.files;
+        let view = session(&bundle.view, &files.view.file)?;
+        let head = session(&bundle.head, &files.head.file)?;
+        let rows_in = files.view.outputs[0].shape[1];
+        let channels = files.view.outputs[0].shape[2];
+        let fusion = ViewFusion::new(
+            tables.index,
+            tables.weight,
+            tables.coverage,
+            rows_in,
+            channels,
+        )?;
         let zeros = |name: &str| -> Result<Arc<Tensor>, InferError> {
-            Tensor::zero::<f32>(&spec(name)?)
+            let shape =
+                bundle
+                    .head_input(name)
+                    .map(|s| s.shape.clone())
+                    .ok_or(InferError::Run {
+                        graph: "head",
+                        reason: format!("no input {name}"),
+                    })?;
+            Tensor::zero::<f32>(&shape)
                 .map(Arc::new)
                 .map_err(tract_run_err("head"))
         };
-        let map = [zeros("map")?, zeros("element_mask")?, zeros("vector_mask")?];
-        let mut feed_of_input = vec![0; bundle.head_order.len()];
-        for (feed, &input) in bundle.head_order.iter().enumerate() {
-            feed_of_input[input] = feed;
+        let inputs = [
+            zeros(HEAD_BEV_INPUT)?,
+            zeros(HEAD_MAP_INPUTS[0])?,
+            zeros(HEAD_MAP_INPUTS[1])?,
+            zeros(HEAD_MAP_INPUTS[2])?,
+        ];
+        if inputs[0].len() != fusion.cells() * channels {
+            return Err(InferError::InputLength {
+                input: "bev",
+                expected: fusion.cells() * channels,
+                actual: inputs[0].len(),
+            });
         }
-        let executor = (threads > 1).then(|| Executor::multithread(threads));
         Ok(HeadRunner {
-            state,
+            view,
+            head,
             n_cams: bundle.manifest.n_cams,
-            feed_of_input,
-            tables,
-            map,
-            executor,
+            view_feed: input_order(&bundle.view_order),
+            head_feed: input_order(&bundle.head_order),
+            fusion,
+            inputs,
+            executor: (threads > 1).then(|| Executor::multithread(threads)),
+            stages: HeadStages::default(),
         })
     }
 
@@ -207,14 +237,31 @@ impl HeadRunner {
         self.n_cams
     }
 
+    /// The stage times of the last run.
+    pub fn stages(&self) -> HeadStages {
+        self.stages
+    }
+
     /// The map input buffers to fill before [`run`](HeadRunner::run).
     pub fn map_inputs_mut(&mut self) -> Result<MapInputs<'_>, InferError> {
-        let [m, em, vm] = &mut self.map;
+        let [_, m, em, vm] = &mut self.inputs;
         Ok(MapInputs {
             map: refill::<f32>(m, "head", "map")?,
             element_mask: refill::<f32>(em, "head", "element_mask")?,
             vector_mask: refill::<f32>(vm, "head", "vector_mask")?,
         })
+    }
+
+    /// The BEV grid of the last run (`[C, rows, cols]`), for parity checks.
+    pub fn bev(&self) -> Result<&[f32], InferError> {
+        self.inputs[0]
+            .to_plain_array_view::<f32>()
+            .map_err(tract_run_err("head"))?
+            .to_slice()
+            .ok_or(InferError::Run {
+                graph: "head",
+                reason: "bev is not contiguous".into(),
+            })
     }
 
     /// Runs the head on one feature map per camera (rig order) and the current map inputs.
@@ -234,26 +281,41 @@ impl HeadRunner {
                 actual: features.len(),
             });
         }
-        let n = self.n_cams;
-        let inputs: TVec<TValue> = self
-            .feed_of_input
+        let t_view = Instant::now();
+        let view_inputs: TVec<TValue> = self
+            .view_feed
             .iter()
-            .map(|&feed| {
-                if feed < n {
-                    features[feed].clone()
-                } else if feed < n + 3 {
-                    TValue::from_const(self.tables[feed - n].clone())
-                } else {
-                    TValue::from_const(self.map[feed - n - 3].clone())
-                }
-            })
+            .map(|&cam| features[cam].clone())
             .collect();
-        let state = &mut self.state;
-        let out = match &self.executor {
-            Some(pool) => multithread_tract_scope(pool.clone(), || exec(state, inputs)),
-            None => exec(state, inputs),
+        let (view, head, pool) = (&mut self.view, &mut self.head, &self.executor);
+        let mut run = |graph: &'static str, state: &mut State, inputs: TVec<TValue>| match pool {
+            Some(pool) => multithread_tract_scope(pool.clone(), || exec(graph, state, inputs)),
+            None => exec(graph, state, inputs),
+        };
+        let topviews = run("view", view, view_inputs).map_err(tract_run_err("view"))?;
+        let view_ms = ms_since(t_view);
+        let t_fusion = Instant::now();
+        {
+            let stacked = topviews
+                .first()
+                .and_then(|t| t.to_plain_array_view::<f32>().ok())
+                .and_then(|v| v.to_slice())
+                .ok_or(InferError::Run {
+                    graph: "view",
+                    reason: "output is not f32".into(),
+                })?;
+            let bev = refill::<f32>(&mut self.inputs[0], "head", "bev")?;
+            self.fusion.run(stacked, bev)?;
         }
-        .map_err(tract_run_err("head"))?;
+        drop(topviews);
+        let fusion_ms = ms_since(t_fusion);
+        let t_head = Instant::now();
+        let head_inputs: TVec<TValue> = self
+            .head_feed
+            .iter()
+            .map(|&feed| TValue::from_const(self.inputs[feed].clone()))
+            .collect();
+        let out = run("head", head, head_inputs).map_err(tract_run_err("head"))?;
         let view = out
             .first()
             .and_then(|t| t.to_plain_array_view::<f32>().ok())
@@ -266,6 +328,12 @@ impl HeadRunner {
         for (d, v) in delta.iter_mut().zip(view.iter()) {
             *d = *v;
         }
+        drop(out);
+        self.stages = HeadStages {
+            view_ms,
+            fusion_ms,
+            head_ms: ms_since(t_head),
+        };
         if !delta.iter().all(|v| v.is_finite()) {
             return Err(InferError::NonFinite { delta });
         }

@@ -24,6 +24,8 @@ pub struct Golden {
     pub map: Vec<f32>,
     pub element_mask: Vec<f32>,
     pub vector_mask: Vec<f32>,
+    /// `[C, rows, cols]`: onnxruntime's view graph output fused (`model/`'s numpy fusion).
+    pub bev: Vec<f32>,
     /// onnxruntime's head output (dx m, dy m, dyaw rad).
     pub delta: [f32; 3],
 }
@@ -80,6 +82,7 @@ impl Golden {
             map: reader.f32s("map")?,
             element_mask: reader.f32s("element_mask")?,
             vector_mask: reader.f32s("vector_mask")?,
+            bev: reader.f32s("bev")?,
             delta,
         })
     }

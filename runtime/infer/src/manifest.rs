@@ -10,8 +10,9 @@ use serde::Deserialize;
 
 /// The `format` string of every bevloc manifest.
 pub const FORMAT: &str = "bevloc-model-manifest";
-/// The manifest version this runtime reads.
-pub const VERSION: u32 = 1;
+/// The manifest version this runtime reads. Version 2 has the view graph, and the head starts
+/// at the fused BEV grid (the view fusion is the runtime's, `crate::fusion`).
+pub const VERSION: u32 = 2;
 
 /// One tensor of a graph's interface.
 #[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
@@ -46,12 +47,15 @@ pub struct GraphFile {
     pub outputs: Vec<TensorSpec>,
 }
 
-/// The two graphs.
+/// The three graphs.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct Files {
     /// Per camera: u8 image in, feature map out.
     pub trunk: GraphFile,
-    /// All cameras' features, warp tables and the map in; the pose offset out.
+    /// All cameras' feature maps in; their View Relation top views out, stacked
+    /// `[1, n_cams * T, C]` (rows of C contiguous floats).
+    pub view: GraphFile,
+    /// The fused BEV grid `[1, C, rows, cols]` and the map in; the pose offset out.
     pub head: GraphFile,
 }
 
@@ -100,6 +104,9 @@ pub struct Topview {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct Warp {
     pub topview: Topview,
+    /// Rows and columns of each camera's top view (T = rows * cols cells).
+    pub topview_rows: usize,
+    pub topview_cols: usize,
 }
 
 /// The rig the model was trained with (its cameras in the order of `feat_k`).

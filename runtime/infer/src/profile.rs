@@ -74,15 +74,16 @@ impl OpClock {
     }
 }
 
-/// Profiles the trunk (camera 0 of the golden sample) and the head (`threads` as in
-/// [`HeadRunner::new`]) over `runs` runs each, after `warmup` unprofiled runs.
+/// Profiles the trunk (camera 0 of the golden sample), the view graph, the view fusion (Rust,
+/// one line) and the head graph (`threads` as in [`HeadRunner::new`]) over `runs` runs each,
+/// after `warmup` unprofiled runs.
 pub fn profile_bundle(
     bundle: &Bundle,
     golden: &Golden,
     threads: usize,
     warmup: usize,
     runs: usize,
-) -> Result<[GraphProfile; 2], InferError> {
+) -> Result<[GraphProfile; 4], InferError> {
     let n = bundle.manifest.n_cams;
     let mut trunk = TrunkRunner::new(bundle).map_err(|e| InferError::Run {
         graph: "trunk",
@@ -100,7 +101,7 @@ pub fn profile_bundle(
     let mut clock = OpClock::default();
     let started = Instant::now();
     for _ in 0..runs {
-        trunk.run_with(&mut |s, i| clock.exec(s, i))?;
+        trunk.run_with(&mut |_, s, i| clock.exec(s, i))?;
     }
     let trunk_profile = clock.finish("trunk", runs, started.elapsed().as_secs_f64() * 1e3);
 
@@ -119,13 +120,31 @@ pub fn profile_bundle(
     for _ in 0..warmup {
         head.run(&features)?;
     }
-    let mut clock = OpClock::default();
-    let started = Instant::now();
+    let (mut view_clock, mut head_clock) = (OpClock::default(), OpClock::default());
+    let (mut view_ms, mut fusion_ms, mut head_ms) = (0.0, 0.0, 0.0);
     for _ in 0..runs {
-        head.run_with(&features, &mut |s, i| clock.exec(s, i))?;
+        head.run_with(&features, &mut |graph, s, i| {
+            if graph == "view" {
+                view_clock.exec(s, i)
+            } else {
+                head_clock.exec(s, i)
+            }
+        })?;
+        let st = head.stages();
+        view_ms += st.view_ms;
+        fusion_ms += st.fusion_ms;
+        head_ms += st.head_ms;
     }
-    let head_profile = clock.finish("head", runs, started.elapsed().as_secs_f64() * 1e3);
-    Ok([trunk_profile, head_profile])
+    let mut fusion = OpClock::default();
+    fusion
+        .by_op
+        .insert("ViewFusion (Rust)".into(), (fusion_ms, runs));
+    Ok([
+        trunk_profile,
+        view_clock.finish("view", runs, view_ms),
+        fusion.finish("fusion", runs, fusion_ms),
+        head_clock.finish("head", runs, head_ms),
+    ])
 }
 
 fn copy_checked(dst: &mut [f32], src: &[f32], input: &'static str) -> Result<(), InferError> {

@@ -12,7 +12,7 @@ fn shipped() -> PathBuf {
 /// A copy of the shipped f32 bundle (manifest and graphs) in a temporary folder.
 fn copy() -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
-    for f in ["manifest.json", "trunk.onnx", "head.onnx"] {
+    for f in ["manifest.json", "trunk.onnx", "view.onnx", "head.onnx"] {
         std::fs::copy(shipped().join(f), dir.path().join(f)).unwrap();
     }
     dir
@@ -78,7 +78,7 @@ fn manifest_fields_the_graphs_contradict_are_named() {
     // An input name the graph does not have.
     let dir = copy();
     edit_manifest(dir.path(), |v| {
-        v["files"]["head"]["inputs"][9]["name"] = "map_tensor".into()
+        v["files"]["head"]["inputs"][1]["name"] = "map_tensor".into()
     });
     let msg = Bundle::open(dir.path()).unwrap_err().to_string();
     assert!(msg.contains("files.head.inputs"), "{msg}");
@@ -99,11 +99,31 @@ fn manifest_fields_the_graphs_contradict_are_named() {
 }
 
 #[test]
+fn a_version_1_bundle_is_refused_by_name() {
+    let dir = copy();
+    edit_manifest(dir.path(), |v| v["version"] = 1.into());
+    let msg = Bundle::open(dir.path()).unwrap_err().to_string();
+    assert!(
+        msg.contains("`version`") && msg.contains("reads version 2"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn a_view_graph_with_the_wrong_top_view_shape_is_named() {
+    let dir = copy();
+    edit_manifest(dir.path(), |v| v["warp"]["topview_rows"] = 32.into());
+    let msg = Bundle::open(dir.path()).unwrap_err().to_string();
+    assert!(msg.contains("files.view.outputs"), "{msg}");
+}
+
+#[test]
 fn every_shipped_graph_loads_in_tract() {
     for v in ["f32", "int8-qop"] {
         let b = Bundle::open(&shipped().join("..").join(v)).unwrap();
         assert_eq!(b.manifest.variant, v);
-        assert_eq!(b.head_order.len(), b.manifest.n_cams + 6);
+        assert_eq!(b.view_order.len(), b.manifest.n_cams);
+        assert_eq!(b.head_order.len(), 4);
     }
 }
 

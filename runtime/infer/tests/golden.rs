@@ -19,8 +19,9 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
         .fold(0.0, f32::max)
 }
 
-/// Runs one bundle on its golden sample; returns (max feature diff, max delta diff).
-fn replay(variant: &str, threads: usize) -> (f32, f32, [f32; 3]) {
+/// Runs one bundle on its golden sample; returns (max feature diff, max BEV diff, max delta
+/// diff, delta).
+fn replay(variant: &str, threads: usize) -> (f32, f32, f32, [f32; 3]) {
     let dir = bundle_dir(variant);
     let bundle = Bundle::open(&dir).unwrap();
     let golden = Golden::open(&bundle).unwrap();
@@ -56,13 +57,23 @@ fn replay(variant: &str, threads: usize) -> (f32, f32, [f32; 3]) {
         m.vector_mask.copy_from_slice(&golden.vector_mask);
     }
     let delta = head.run(&feats).unwrap();
-    (feat_diff, max_abs_diff(&delta, &golden.delta), delta)
+    let bev_diff = max_abs_diff(head.bev().unwrap(), &golden.bev);
+    (
+        feat_diff,
+        bev_diff,
+        max_abs_diff(&delta, &golden.delta),
+        delta,
+    )
 }
 
 #[test]
 fn f32_bundle_matches_onnxruntime_within_1e_4() {
-    let (feat, delta, _) = replay("f32", 1);
+    let (feat, bev, delta, _) = replay("f32", 1);
     assert!(feat <= 1e-4, "feature diff {feat}");
+    assert!(
+        bev <= 1e-4,
+        "BEV diff {bev} (view graph + Rust view fusion)"
+    );
     assert!(delta <= 1e-4, "delta diff {delta}");
 }
 
@@ -74,14 +85,15 @@ fn f32_bundle_matches_onnxruntime_within_1e_4() {
 /// quantized softmax made this 0.38.
 #[test]
 fn int8_bundle_matches_onnxruntime_within_rounding() {
-    let (feat, delta, _) = replay("int8-qop", 1);
+    let (feat, bev, delta, _) = replay("int8-qop", 1);
     assert!(feat <= 1e-4, "feature diff {feat}");
+    assert!(bev <= 1e-2, "BEV diff {bev}");
     assert!(delta <= 1e-2, "delta diff {delta}");
 }
 
 #[test]
 fn the_head_gives_the_same_bits_on_one_and_two_threads() {
-    let (_, _, one) = replay("f32", 1);
-    let (_, _, two) = replay("f32", 2);
+    let (_, _, _, one) = replay("f32", 1);
+    let (_, _, _, two) = replay("f32", 2);
     assert_eq!(one.map(f32::to_bits), two.map(f32::to_bits));
 }
