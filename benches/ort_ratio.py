@@ -72,6 +72,10 @@ def ort_median_ms(bundle: Path, runs: int, threads: int) -> float:
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
     opts.inter_op_num_threads = 1
+    # No spin-waiting: with four sessions in turn, each pool's threads spin after their run and
+    # steal the two cores from the next session (measured: 94.4 ms per frame spinning, 33.0 ms
+    # not). This is onnxruntime's faster setting here, so the ratio is not flattered.
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
 
     def sess(model: str | bytes) -> ort.InferenceSession:
         return ort.InferenceSession(model, opts, providers=["CPUExecutionProvider"])
