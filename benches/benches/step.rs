@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use bevloc_calib::Rig;
 use bevloc_capture::{Decoder, FrameSet, FrameSource};
-use bevloc_infer::{Bundle, Golden, HeadRunner, HeadTables, TValue, Tensor, TrunkRunner};
+use bevloc_infer::{Bundle, Golden, HeadRunner, HeadTables, TValue, Tensor, TrunkRunner, Worker};
 use bevloc_preprocess::{PreprocessSpec, Resizer};
 use bevloc_runtime::{Localizer, LocalizerOptions, SimOptions, SimPath, SimSource, from_xyyaw};
 use bevloc_sim::Perturbation;
@@ -90,8 +90,10 @@ fn bench(c: &mut Criterion) {
             weight: &golden.warp_weight,
             coverage: &golden.coverage,
         };
+        let worker = Worker::start("bench-head").unwrap();
         for threads in [1, 2] {
-            let mut head = HeadRunner::new(&b, &tables, threads).unwrap();
+            let mut head = HeadRunner::new(&b, &tables).unwrap();
+            let on = (threads == 2).then_some(&worker);
             {
                 let m = head.map_inputs_mut().unwrap();
                 m.map.copy_from_slice(&golden.map);
@@ -99,7 +101,7 @@ fn bench(c: &mut Criterion) {
                 m.vector_mask.copy_from_slice(&golden.vector_mask);
             }
             g.bench_function(format!("head/{variant}/{threads}t"), |bch| {
-                bch.iter(|| black_box(head.run(&feats).unwrap()))
+                bch.iter(|| black_box(head.run(&feats, on).unwrap()))
             });
         }
     }

@@ -112,13 +112,13 @@ pub struct ProfileArgs {
     /// Model bundle folder; default: the shipped f32.
     #[arg(long, value_name = "DIR")]
     pub model: Option<PathBuf>,
-    /// Threads of the head's matrix products (1 or 2).
-    #[arg(long, default_value_t = 2)]
-    pub threads: usize,
+    /// One row per node (its ONNX name) instead of per operator kind.
+    #[arg(long)]
+    pub nodes: bool,
     /// Profiled runs per graph (after 3 warm-up runs).
     #[arg(long, default_value_t = 10)]
     pub runs: usize,
-    /// Operators listed per graph (the rest are summed on one line).
+    /// Rows listed per graph (the rest are summed on one line).
     #[arg(long, default_value_t = 12)]
     pub top: usize,
 }

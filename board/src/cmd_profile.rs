@@ -1,17 +1,15 @@
 //! `bevloc profile`: tract's time per operator for each graph of a bundle, on its golden
-//! sample. It ranks where the time goes; the criterion bench gives the latency to quote.
+//! sample, one graph after another on one thread. It ranks where the time goes; the criterion
+//! bench gives the latency to quote (with the head's map branch on the second core).
 
 use anyhow::Context;
-use bevloc_infer::{Golden, GraphProfile, profile_bundle};
+use bevloc_infer::{Golden, GraphProfile, ProfileBy, profile_bundle};
 
 use crate::cli::{DEFAULT_MODEL, ProfileArgs};
 use crate::inputs::BadInput;
 use crate::session::{open_bundle, tree_path};
 
 pub fn run(args: &ProfileArgs) -> anyhow::Result<()> {
-    if !(1..=2).contains(&args.threads) {
-        return Err(BadInput(format!("--threads must be 1 or 2, got {}", args.threads)).into());
-    }
     if args.runs == 0 {
         return Err(BadInput("--runs must be at least 1".into()).into());
     }
@@ -21,13 +19,17 @@ pub fn run(args: &ProfileArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|| tree_path(DEFAULT_MODEL));
     let bundle = open_bundle(&dir)?;
     let golden = Golden::open(&bundle).map_err(|e| BadInput(e.to_string()))?;
-    let profiles = profile_bundle(&bundle, &golden, args.threads, 3, args.runs)
+    let by = if args.nodes {
+        ProfileBy::Node
+    } else {
+        ProfileBy::Operator
+    };
+    let profiles = profile_bundle(&bundle, &golden, by, 3, args.runs)
         .with_context(|| format!("profiling {}", dir.display()))?;
     println!(
-        "# {} ({}), head on {} thread(s), mean of {} runs\n",
+        "# {} ({}), one thread, mean of {} runs\n",
         dir.display(),
         bundle.manifest.variant,
-        args.threads,
         args.runs
     );
     for p in &profiles {

@@ -96,18 +96,27 @@ fn a_model_that_does_not_match_its_manifest_is_bad_input() {
 }
 
 #[test]
-fn profile_lists_the_operators_of_both_graphs() {
-    let out = bevloc(&["profile", "--runs", "1", "--threads", "1"]);
+fn profile_lists_the_operators_of_every_graph() {
+    let out = bevloc(&["profile", "--runs", "1"]);
     let (stdout, stderr) = text(&out);
     assert!(out.status.success(), "{stderr}");
-    assert!(
-        ["## trunk:", "## view:", "## fusion:", "## head:"]
-            .iter()
-            .all(|g| stdout.contains(g)),
-        "{stdout}"
-    );
+    let graphs = [
+        "## trunk:",
+        "## view:",
+        "## fusion:",
+        "## map branch:",
+        "## bev branch:",
+        "## decoder:",
+    ];
+    assert!(graphs.iter().all(|g| stdout.contains(g)), "{stdout}");
     // The trunk's convolutions are matrix products in tract's optimized plan.
     assert!(stdout.contains("| OptMatMul |"), "{stdout}");
-    let bad = bevloc(&["profile", "--threads", "3"]);
+    // By node: the rows carry the ONNX node names of the export.
+    let nodes = bevloc(&["profile", "--runs", "1", "--nodes", "--top", "400"]);
+    let (stdout, stderr) = text(&nodes);
+    assert!(nodes.status.success(), "{stderr}");
+    assert!(stdout.contains("/map_encoder/"), "{stdout}");
+    assert!(stdout.contains("/transformer/encoder.0/"), "{stdout}");
+    let bad = bevloc(&["profile", "--runs", "0"]);
     assert_eq!(bad.status.code(), Some(2));
 }

@@ -130,7 +130,8 @@ impl Camera {
     /// Projects a point in camera coordinates to a pixel. `None` if it lies closer than
     /// [`MIN_DEPTH_M`] in front of the camera. The pixel may lie outside the image.
     pub fn project_camera(&self, p_camera: &Point3<f64>) -> Option<Point2<f64>> {
-        if !(p_camera.z > MIN_DEPTH_M) {
+        // NaN depth fails the comparison and is refused too.
+        if p_camera.z.partial_cmp(&MIN_DEPTH_M) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
         let (xd, yd) = self
@@ -178,7 +179,7 @@ impl Camera {
             return None;
         }
         let t = (ground_z_m - origin.z) / dir.z;
-        if !(t > 0.0) {
+        if t.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
         Some(origin + dir * t)

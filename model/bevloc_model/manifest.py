@@ -48,6 +48,55 @@ def graph_io(path: Path) -> dict[str, Any]:
             "ops": dict(sorted(ops.items()))}
 
 
+HEAD_BEV_SIDE = frozenset({"bev"})
+HEAD_MAP_SIDE = frozenset({"map", "vector_mask"})
+
+
+def head_split(path: Path) -> dict[str, list[str]]:
+    """Where the head graph divides (the manifest's ``head_split``), found from its data flow.
+
+    Every tensor is labelled by the graph inputs it depends on. The BEV branch is what depends
+    on ``bev`` alone (the reduction CNN, the encoder, the decoder's key and value projections
+    of the memory); the map branch is what depends on ``map`` or ``vector_mask`` and not on
+    ``bev`` (the map encoder, the queries' positional code, the first decoder layer's
+    self-attention); the decoder is what depends on both. The cut tensors are the branches'
+    outputs that decoder nodes read, plus the graph inputs they read directly
+    (``element_mask``). The runtime runs the two branches on two cores, then the decoder."""
+    g = onnx.load(str(path), load_external_data=False).graph
+    init = {i.name for i in g.initializer}
+    deps: dict[str, frozenset[str]] = {i.name: frozenset({i.name}) for i in g.input if i.name not in init}
+    graph_inputs = set(deps)
+    for n in g.node:  # ONNX nodes are stored in topological order
+        d = frozenset().union(*(deps.get(i, frozenset()) for i in n.input))
+        for o in n.output:
+            deps[o] = d
+    if not HEAD_BEV_SIDE <= graph_inputs or not HEAD_MAP_SIDE <= graph_inputs:
+        raise ValueError(f"{path}: the head's inputs {sorted(graph_inputs)} lack bev, map or vector_mask")
+
+    def side(t: str) -> str:
+        d = deps.get(t, frozenset())
+        bev, mp = bool(d & HEAD_BEV_SIDE), bool(d & HEAD_MAP_SIDE)
+        return "decoder" if bev and mp else "bev" if bev else "map" if mp else "other"
+
+    bev_out: list[str] = []
+    map_out: list[str] = []
+    direct: list[str] = []
+    for n in g.node:
+        if not n.output or side(n.output[0]) != "decoder":
+            continue
+        for t in n.input:
+            s = side(t)
+            if s == "bev" and t not in bev_out:
+                bev_out.append(t)
+            elif s == "map" and t not in map_out:
+                map_out.append(t)
+            elif s == "other":
+                direct += [i for i in sorted(deps.get(t, frozenset())) if i not in direct]
+    if not bev_out or not map_out:
+        raise ValueError(f"{path}: the head has no decoder joining its BEV and map branches")
+    return {"bev_outputs": bev_out, "map_outputs": map_out, "decoder_inputs": [*bev_out, *map_out, *direct]}
+
+
 def command_line() -> str:
     return " ".join(shlex.quote(a) for a in [Path(sys.executable).name, "-m", *_module_argv()])
 
@@ -101,6 +150,7 @@ def build_manifest(variant: str, folder: Path, cfg: ModelConfig, feat_shape: tup
         "output": {"name": "delta", "shape": [1, 3], "dtype": "float32",
                    "meaning": "init_from_true estimate (dx m, dy m, dyaw rad) in the initial vehicle frame; "
                               "refined world_from_vehicle = world_from_init * delta"},
+        "head_split": head_split(folder / "head.onnx"),
         "rig": {"name": meta.get("rig", {}).get("name"), "sha256": meta.get("rig", {}).get("sha256"),
                 "cameras": [{"name": c.get("name"), "vehicle_from_camera": c.get("vehicle_from_camera"),
                              "intrinsics": c.get("intrinsics")} for c in meta.get("cameras", [])]},

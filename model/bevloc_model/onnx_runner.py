@@ -33,11 +33,13 @@ def feature_name(cam: int) -> str:
     return f"feat_{cam}"
 
 
-def session(path: str | Path, threads: int = 2) -> ort.InferenceSession:
+def session(graph: str | Path | bytes, threads: int = 2) -> ort.InferenceSession:
+    """An onnxruntime CPU session of a graph file (or a serialized graph)."""
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
     opts.inter_op_num_threads = 1
-    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    src = graph if isinstance(graph, bytes) else str(graph)
+    return ort.InferenceSession(src, opts, providers=["CPUExecutionProvider"])
 
 
 def fuse_views(stacked: np.ndarray, tables: Any, bev_hw: tuple[int, int]) -> np.ndarray:

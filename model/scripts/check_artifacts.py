@@ -1,4 +1,4 @@
-"""Check the committed model artifacts with onnxruntime alone (no torch): CI runs this.
+"""Check the committed model artifacts with onnxruntime and onnx alone (no torch): CI runs this.
 
     python3 model/scripts/check_artifacts.py [model/artifacts]
 
@@ -10,7 +10,10 @@ For every variant folder (one holding ``manifest.json``) under the given root:
    the view graph on them, fused with the warp tables, the golden BEV grid, and the head on the golden BEV grid and map the golden delta, within the
    variant's tolerance (f32: 1e-4 on delta, as the export's parity gate; int8: 1e-3, since
    onnxruntime's int8 kernels may round differently on another CPU's instruction set);
-4. every metric the manifest records names the command that measured it.
+4. the head cut at the manifest's ``head_split`` (map branch, BEV branch, decoder: the three
+   graphs the runtime runs, the first two on two cores) gives the whole head's delta on each
+   golden sample, within 1e-5;
+5. every metric the manifest records names the command that measured it.
 Exit status 0 when all pass, 1 with one line per failure otherwise.
 """
 
@@ -28,7 +31,7 @@ from safetensors.numpy import load_file
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # onnx_runner, digest: numpy + onnxruntime only
 from bevloc_model.digest import sha256  # noqa: E402
 from bevloc_model.onnx_runner import (HEAD_BEV_INPUT, HEAD_OUTPUT, TRUNK_INPUT, TRUNK_OUTPUT,  # noqa: E402
-                                      OnnxPair, fuse_views)
+                                      OnnxPair, fuse_views, session)
 
 DELTA_TOL = {"f32": 1e-4}
 DELTA_TOL_INT8 = 1e-3
@@ -103,6 +106,50 @@ def check_golden(folder: Path, man: dict[str, Any], pair: OnnxPair) -> tuple[lis
     return errs, f"{n} golden samples, max |features diff| {worst_f:.2g}, max |delta diff| {worst_d:.2g}"
 
 
+SPLIT_TOL = 1e-5
+
+
+def check_split(folder: Path, man: dict[str, Any], pair: OnnxPair) -> tuple[list[str], str]:
+    """The head's three parts, cut where ``head_split`` says, against the whole head."""
+    import onnx
+    import onnx.shape_inference
+    import onnx.utils
+
+    split = man.get("head_split")
+    head_path = folder / man["files"]["head"]["file"]
+    keys = ("bev_outputs", "map_outputs", "decoder_inputs")
+    if not isinstance(split, dict) or not all(isinstance(split.get(k), list) and split[k] for k in keys):
+        return [f"{folder}/manifest.json: head_split must list {', '.join(keys)}"], ""
+    map_inputs = ["map", "element_mask", "vector_mask"]
+    parts = {"map": (map_inputs, split["map_outputs"]),
+             "bev": ([HEAD_BEV_INPUT], split["bev_outputs"]),
+             "decoder": (split["decoder_inputs"], [HEAD_OUTPUT])}
+    extractor = onnx.utils.Extractor(onnx.shape_inference.infer_shapes(onnx.load(str(head_path))))
+    sessions = {}
+    for name, (ins, outs) in parts.items():
+        try:
+            sessions[name] = session(extractor.extract_model(ins, outs).SerializeToString())
+        except Exception as e:  # onnx names the missing tensor; say which manifest field led there
+            return [f"{head_path}: cannot cut the {name} part at manifest.json head_split {ins} -> {outs}: {e}"], ""
+    g = load_file(str(folder / man["golden"]["file"]))
+    errs, worst = [], 0.0
+    for s in range(g["bev"].shape[0]):
+        maps = {"map": g["map"][s][None], "element_mask": g["element_mask"][s][None],
+                "vector_mask": g["vector_mask"][s][None]}
+        whole = pair.head.run([HEAD_OUTPUT], {HEAD_BEV_INPUT: g["bev"][s][None], **maps})[0][0]
+        values = dict(zip(split["map_outputs"], sessions["map"].run(split["map_outputs"], maps)))
+        values.update(zip(split["bev_outputs"],
+                          sessions["bev"].run(split["bev_outputs"], {HEAD_BEV_INPUT: g["bev"][s][None]})))
+        values.update(maps)
+        delta = sessions["decoder"].run([HEAD_OUTPUT], {k: values[k] for k in split["decoder_inputs"]})[0][0]
+        d = float(np.abs(delta - whole).max())
+        worst = max(worst, d)
+        if d > SPLIT_TOL:
+            errs.append(f"{head_path}: golden sample {s}: the head cut at head_split gives {delta.tolist()}, "
+                        f"the whole head {whole.tolist()} ({d:.3g} > {SPLIT_TOL})")
+    return errs, f"head split max |delta diff| {worst:.2g}"
+
+
 def check_metrics(folder: Path, man: dict[str, Any]) -> list[str]:
     errs = []
     for name, rec in (man.get("metrics") or {}).items():
@@ -129,7 +176,9 @@ def main(argv: list[str]) -> int:
         summary = "no golden vectors"
         if man.get("golden"):
             gerrs, summary = check_golden(folder, man, pair)
-            errs += gerrs
+            serrs, split_summary = check_split(folder, man, pair)
+            errs += gerrs + serrs
+            summary += ", " + split_summary
         failures += errs
         print(f"{'ok' if not errs else 'FAIL'}: {folder}: hashes, io, {summary}")
     for f in failures:

@@ -1,5 +1,6 @@
 """Export parity (< 1e-4 on delta), the refusal on failed parity, pruning, int8, paper export."""
 
+import importlib.util
 import json
 from pathlib import Path
 
@@ -18,6 +19,11 @@ from bevloc_model.quantize import main as quantize_main
 from bevloc_model.warp import warp_tables_numpy
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+_spec = importlib.util.spec_from_file_location(
+    "check_artifacts", Path(__file__).resolve().parent.parent / "scripts" / "check_artifacts.py")
+assert _spec is not None and _spec.loader is not None
+check_artifacts = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(check_artifacts)  # CI's artifact check: its head-split replay is tested here
 
 
 @pytest.fixture(scope="module")
@@ -51,6 +57,10 @@ def test_export_parity_and_manifest(tmp_path: Path, tiny_ckpt: Path, synth_data:
     names = [i["name"] for i in man["files"]["head"]["inputs"]]
     assert names == ["bev", "map", "element_mask", "vector_mask"]
     assert man["files"]["trunk"]["inputs"] == [{"name": "image", "dtype": "uint8", "shape": [1, 128, 320, 3]}]
+    # The runtime cuts the head at head_split: the three parts give the whole head's delta.
+    assert set(man["head_split"]) == {"bev_outputs", "map_outputs", "decoder_inputs"}
+    split_errs, _ = check_artifacts.check_split(out / "f32", man, OnnxPair.open(out / "f32"))
+    assert split_errs == []
     # static shapes everywhere
     for role in ("trunk", "view", "head"):
         g = onnx.load(str(out / "f32" / f"{role}.onnx"))
@@ -93,6 +103,8 @@ def test_prune_then_export_and_int8(tmp_path: Path, tiny_ckpt: Path, synth_data:
         ops = set(man["files"]["trunk"]["ops"])
         assert ("QuantizeLinear" in ops) if variant == "int8-qdq" else ("QLinearConv" in ops)
         assert man["parity"]["max_abs_delta_diff"] < 0.5
+        split_errs, _ = check_artifacts.check_split(out / variant, man, OnnxPair.open(out / variant))
+        assert split_errs == [], split_errs
 
 
 def test_paper_config_exports(tmp_path: Path) -> None:

@@ -10,7 +10,7 @@
 pub mod localizer;
 pub mod pose;
 pub mod sim_source;
-pub mod worker;
+pub use bevloc_infer::worker;
 
 pub use bevloc_capture as capture;
 pub use bevloc_infer as infer;

@@ -3,7 +3,8 @@
 //! Everything a step touches is allocated in [`Localizer::new`]: decoders, resizers, the
 //! trunk's input tensors, the local map and map tensor, the head's inputs. The per-camera work
 //! (decode, crop and resize, trunk) is split over two lanes, the second on a persistent helper
-//! thread; the head then runs with tract's own pool for its matrix products. The only heap
+//! thread; in the head, the same helper runs the map branch while this thread runs the view
+//! graph, the view fusion and the BEV branch (`bevloc_infer::HeadRunner`). The only heap
 //! allocations of a steady-state step are tract's (every node's output, a constant count).
 
 use std::time::Instant;
@@ -16,13 +17,13 @@ use bevloc_preprocess::Resizer;
 use nalgebra::Isometry2;
 
 use crate::pose::{Latency, PoseEstimate, Status, refine, to_xyyaw};
-use crate::worker::Worker;
+use bevloc_infer::Worker;
 
 /// How a localizer runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LocalizerOptions {
-    /// 1: everything on the calling thread; 2: the per-camera work on two lanes and a
-    /// two-thread pool for the head's matrix products.
+    /// 1: everything on the calling thread; 2: the per-camera work on two lanes, and the
+    /// head's map branch beside its BEV branch.
     pub threads: usize,
     /// Fewer map elements than this in range: the pose is unconstrained and passed through.
     /// Default 1: one element (a curb, a line) already constrains the lateral offset and yaw.
@@ -84,7 +85,7 @@ pub enum StepError {
     #[error(transparent)]
     Infer(#[from] InferError),
     #[error(transparent)]
-    Worker(#[from] crate::worker::WorkerPanicked),
+    Worker(#[from] bevloc_infer::WorkerPanicked),
 }
 
 /// The cameras one thread handles.
@@ -269,7 +270,6 @@ impl Localizer {
                 weight: &tables.weight,
                 coverage: &tables.coverage,
             },
-            options.threads,
         )?;
         let tensor = MapTensor::new_boxed();
         {
@@ -430,7 +430,7 @@ impl Localizer {
             return Err(StepError::NoCameras);
         }
         let t_head = Instant::now();
-        let d = self.head.run(&features)?;
+        let d = self.head.run(&features, self.worker.as_ref())?;
         latency.head_ms = t_head.elapsed().as_secs_f64() * 1e3;
         let stages = self.head.stages();
         latency.view_ms = stages.view_ms;

@@ -16,7 +16,7 @@ use tract_onnx::prelude::*;
 use tract_onnx::tract_hir::infer::Factoid;
 
 use crate::error::BundleError;
-use crate::manifest::{FORMAT, GraphFile, Manifest, TensorSpec, VERSION};
+use crate::manifest::{FORMAT, GraphFile, HeadSplit, Manifest, TensorSpec, VERSION};
 
 /// The manifest's name inside a bundle folder.
 pub const MANIFEST_FILE: &str = "manifest.json";
@@ -42,14 +42,40 @@ pub fn feature_input(k: usize) -> String {
 /// A runnable, optimized tract graph.
 pub type Plan = Arc<TypedRunnableModel>;
 
-/// A checked bundle with its three plans.
+/// The head graph cut at the manifest's `head_split` (see [`crate::split`]).
+#[derive(Debug, Clone)]
+pub struct HeadPlans {
+    /// `map`, `element_mask`, `vector_mask` -> `head_split.map_outputs`.
+    pub map: Plan,
+    /// `bev` -> `head_split.bev_outputs`.
+    pub bev: Plan,
+    /// `head_split.decoder_inputs` -> `delta`.
+    pub decoder: Plan,
+    /// Where each decoder input comes from, in the decoder's input order.
+    pub decoder_feed: Vec<DecoderFeed>,
+}
+
+/// The source of one decoder input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DecoderFeed {
+    /// Output `k` of the BEV branch.
+    Bev(usize),
+    /// Output `k` of the map branch.
+    Map(usize),
+    /// Map input `k` of the head (`HEAD_MAP_INPUTS[k]`).
+    Input(usize),
+}
+
+/// A checked bundle with its plans.
 #[derive(Debug, Clone)]
 pub struct Bundle {
     pub dir: PathBuf,
     pub manifest: Manifest,
     pub trunk: Plan,
-    pub view: Plan,
-    pub head: Plan,
+    /// The view graph cut per camera: plan `k` takes `feat_k` and gives camera k's top view
+    /// `[1, T, C]` ([`crate::split::per_camera_views`]).
+    pub views: Vec<Plan>,
+    pub head: HeadPlans,
     /// View graph input positions, in the engine's feed order (`feat_0..`).
     pub view_order: Vec<usize>,
     /// Head input positions, in the engine's feed order (`bev`, then the map inputs).
@@ -81,15 +107,28 @@ impl Bundle {
         check_file(&view_path, &files.view, "files.view")?;
         check_file(&head_path, &files.head, "files.head")?;
         let (trunk, _) = load_graph(&trunk_path, &files.trunk, "files.trunk")?;
-        let (view, view_inputs) = load_graph(&view_path, &files.view, "files.view")?;
-        let (head, head_inputs) = load_graph(&head_path, &files.head, "files.head")?;
+        let (view, view_inputs) = load_typed(&view_path, &files.view, "files.view")?;
+        let (head, head_inputs) = load_typed(&head_path, &files.head, "files.head")?;
         let view_wanted: Vec<String> = (0..manifest.n_cams).map(feature_input).collect();
         let view_order = feed_order(&view_path, "files.view.inputs", &view_inputs, &view_wanted)?;
+        let channels = files.view.outputs[0].shape[2];
+        let views = crate::split::per_camera_views(&view, manifest.n_cams, channels)
+            .map_err(|e| BundleError::GraphInterface {
+                path: view_path.clone(),
+                what: "outputs",
+                field: "files.view.outputs".into(),
+                expected: "the cameras' top views joined along T".into(),
+                actual: format!("{e:#}"),
+            })?
+            .into_iter()
+            .map(|m| optimize(m, &view_path))
+            .collect::<Result<Vec<_>, _>>()?;
         let head_wanted: Vec<String> = std::iter::once(HEAD_BEV_INPUT)
             .chain(HEAD_MAP_INPUTS)
             .map(str::to_string)
             .collect();
         let head_order = feed_order(&head_path, "files.head.inputs", &head_inputs, &head_wanted)?;
+        let head = split_head(&head, &manifest.head_split, &head_path, &manifest_path)?;
         let load_ms = started.elapsed().as_secs_f64() * 1e3;
         log::info!(
             "model {} ({}) from {}: loaded and checked in {load_ms:.0} ms",
@@ -101,7 +140,7 @@ impl Bundle {
             dir: dir.to_path_buf(),
             manifest,
             trunk,
-            view,
+            views,
             head,
             view_order,
             head_order,
@@ -391,21 +430,100 @@ fn describe_fact(fact: &InferenceFact) -> String {
     format!("{fact:?}")
 }
 
-/// Loads an ONNX graph, checks its declared interface against the manifest entry, fixes the
-/// input shapes to the manifest's and optimizes it. Returns the plan and its input names in
-/// graph order.
+fn tract_err(path: &Path, stage: &'static str) -> impl Fn(TractError) -> BundleError {
+    move |e: TractError| BundleError::Tract {
+        path: path.to_path_buf(),
+        stage,
+        reason: format!("{e:#}"),
+    }
+}
+
+/// Loads, checks and optimizes an ONNX graph ([`load_typed`], then tract's optimizer).
 fn load_graph(
     path: &Path,
     entry: &GraphFile,
     field: &str,
 ) -> Result<(Plan, Vec<String>), BundleError> {
-    let tract_err = |stage: &'static str| {
-        move |e: TractError| BundleError::Tract {
-            path: path.to_path_buf(),
-            stage,
-            reason: format!("{e:#}"),
-        }
+    let (typed, inputs) = load_typed(path, entry, field)?;
+    Ok((optimize(typed, path)?, inputs))
+}
+
+fn optimize(typed: TypedModel, path: &Path) -> Result<Plan, BundleError> {
+    typed
+        .into_optimized()
+        .map_err(tract_err(path, "optimize"))?
+        .into_runnable()
+        .map_err(tract_err(path, "plan"))
+}
+
+/// The head's three plans: the map branch, the BEV branch and the decoder, cut from the
+/// typed head at the manifest's tensor names. A name the graph lacks, or a decoder input that
+/// is neither a branch output nor a head input, is an error naming `head_split`.
+fn split_head(
+    head: &TypedModel,
+    split: &HeadSplit,
+    path: &Path,
+    manifest_path: &Path,
+) -> Result<HeadPlans, BundleError> {
+    let field_err = |field: &str, reason: String| BundleError::ManifestField {
+        path: manifest_path.to_path_buf(),
+        field: format!("head_split.{field}"),
+        reason,
     };
+    fn names(v: &[String]) -> Vec<&str> {
+        v.iter().map(String::as_str).collect()
+    }
+    let (bev_out, map_out, dec_in) = (
+        names(&split.bev_outputs),
+        names(&split.map_outputs),
+        names(&split.decoder_inputs),
+    );
+    if bev_out.is_empty() || map_out.is_empty() {
+        return Err(field_err(
+            "bev_outputs",
+            "both branches need at least one output".into(),
+        ));
+    }
+    let decoder_feed = dec_in
+        .iter()
+        .map(|name| {
+            let at = |v: &[&str]| v.iter().position(|n| n == name);
+            at(&bev_out)
+                .map(DecoderFeed::Bev)
+                .or_else(|| at(&map_out).map(DecoderFeed::Map))
+                .or_else(|| at(&HEAD_MAP_INPUTS).map(DecoderFeed::Input))
+                .ok_or_else(|| {
+                    field_err(
+                        "decoder_inputs",
+                        format!("{name:?} is neither a branch output nor a map input of the head"),
+                    )
+                })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let cut = |field: &str, inputs: &[&str], outputs: &[&str]| {
+        crate::split::cut(head, inputs, outputs)
+            .map_err(|e| field_err(field, format!("cannot cut {} there: {e:#}", path.display())))
+    };
+    let map = cut("map_outputs", &HEAD_MAP_INPUTS, &map_out)?;
+    let bev = cut("bev_outputs", &[HEAD_BEV_INPUT], &bev_out)?;
+    let decoder = cut("decoder_inputs", &dec_in, &[HEAD_OUTPUT])?;
+    Ok(HeadPlans {
+        map: optimize(map, path)?,
+        bev: optimize(bev, path)?,
+        decoder: optimize(decoder, path)?,
+        decoder_feed,
+    })
+}
+
+/// Loads an ONNX graph, checks its declared interface against the manifest entry, fixes the
+/// input shapes to the manifest's and types it. Returns the typed graph and its input names
+/// in graph order.
+fn load_typed(
+    path: &Path,
+    entry: &GraphFile,
+    field: &str,
+) -> Result<(TypedModel, Vec<String>), BundleError> {
+    let tract_err = |stage: &'static str| tract_err(path, stage);
     let mut model = tract_onnx::onnx()
         .model_for_path(path)
         .map_err(tract_err("parse"))?;
@@ -494,10 +612,5 @@ fn load_graph(
             ));
         }
     }
-    let plan = typed
-        .into_optimized()
-        .map_err(tract_err("optimize"))?
-        .into_runnable()
-        .map_err(tract_err("plan"))?;
-    Ok((plan, input_names))
+    Ok((typed, input_names))
 }

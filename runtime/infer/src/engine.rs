@@ -8,12 +8,12 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use tract_linalg::multithread::{Executor, multithread_tract_scope};
 use tract_onnx::prelude::*;
 
-use crate::bundle::{Bundle, HEAD_BEV_INPUT, HEAD_MAP_INPUTS, Plan};
+use crate::bundle::{Bundle, DecoderFeed, HEAD_BEV_INPUT, HEAD_MAP_INPUTS, MAX_CAMS, Plan};
 use crate::error::{BundleError, InferError};
 use crate::fusion::ViewFusion;
+use crate::worker::Worker;
 
 /// The state tract keeps between runs of one plan.
 pub(crate) type State = TypedSimpleState;
@@ -129,21 +129,92 @@ pub struct MapInputs<'a> {
 
 /// The head: all cameras' feature maps and the map tensor in, the pose offset
 /// `init_from_true` (dx m, dy m, dyaw rad) out. It runs the view graph (the six View Relation
-/// maps), the view fusion in Rust ([`ViewFusion`], with the rig's tables) and the head graph.
+/// maps), the view fusion in Rust ([`ViewFusion`], with the rig's tables), then the head's
+/// two branches and its decoder ([`crate::bundle::HeadPlans`]). With a [`Worker`], the map
+/// branch runs on the second core while this thread runs the view graph, the fusion and the
+/// BEV branch; without one, all of it runs here. Either way each graph computes the same
+/// values: the result does not depend on the schedule.
 pub struct HeadRunner {
-    view: State,
-    head: State,
+    front: Front,
+    map: MapBranch,
+    decoder: State,
+    decoder_feed: Vec<DecoderFeed>,
     n_cams: usize,
-    /// View graph input position -> camera.
-    view_feed: Vec<usize>,
-    /// Head graph input position -> feed position (bev, then the map inputs).
-    head_feed: Vec<usize>,
-    fusion: ViewFusion,
-    /// `[bev, map, element_mask, vector_mask]`, refilled in place each frame.
-    inputs: [Arc<Tensor>; 4],
-    /// tract's pool for the matrix products; `None` runs on the calling thread.
-    executor: Option<Executor>,
     stages: HeadStages,
+}
+
+/// The cameras' view graphs, the view fusion and the BEV branch: features in, the BEV
+/// branch's outputs out.
+struct Front {
+    /// One session per camera's view graph (rig order).
+    views: Vec<State>,
+    /// Each camera's last top view `[1, T, C]`, kept between the two halves of a step.
+    topviews: Vec<Option<TValue>>,
+    bev: State,
+    fusion: ViewFusion,
+    /// The fused BEV grid, the BEV branch's input, refilled in place each frame.
+    grid: Arc<Tensor>,
+}
+
+/// Runs the view graphs of `cams` (sessions and output slots of those cameras only).
+fn run_views(
+    first_cam: usize,
+    features: &[TValue],
+    states: &mut [State],
+    slots: &mut [Option<TValue>],
+    exec: Exec<'_>,
+) -> Result<(), InferError> {
+    for (k, (state, slot)) in states.iter_mut().zip(slots.iter_mut()).enumerate() {
+        let f = features[first_cam + k].clone();
+        let mut out = exec("view", state, tvec![f]).map_err(tract_run_err("view"))?;
+        *slot = Some(out.pop().ok_or(InferError::Run {
+            graph: "view",
+            reason: "no output".into(),
+        })?);
+    }
+    Ok(())
+}
+
+impl Front {
+    /// The fusion of the top views the view graphs left, then the BEV branch. Returns its
+    /// outputs and the (fusion, BEV branch) milliseconds.
+    fn fuse_and_encode(&mut self, exec: Exec<'_>) -> Result<(TVec<TValue>, [f64; 2]), InferError> {
+        let t_fusion = Instant::now();
+        {
+            let mut slices: [&[f32]; MAX_CAMS] = [&[]; MAX_CAMS];
+            for (slice, top) in slices.iter_mut().zip(&self.topviews) {
+                *slice = top
+                    .as_ref()
+                    .and_then(|t| t.to_plain_array_view::<f32>().ok())
+                    .and_then(|v| v.to_slice())
+                    .ok_or(InferError::Run {
+                        graph: "view",
+                        reason: "a top view is missing or not f32".into(),
+                    })?;
+            }
+            let grid = refill::<f32>(&mut self.grid, "head", "bev")?;
+            self.fusion.run(&slices[..self.topviews.len()], grid)?;
+        }
+        for top in &mut self.topviews {
+            *top = None;
+        }
+        let fusion_ms = ms_since(t_fusion);
+        let t_bev = Instant::now();
+        let out = exec(
+            "bev",
+            &mut self.bev,
+            tvec![TValue::from_const(self.grid.clone())],
+        )
+        .map_err(tract_run_err("bev"))?;
+        Ok((out, [fusion_ms, ms_since(t_bev)]))
+    }
+}
+
+/// The map branch: the map inputs in, the queries and their positional code out.
+struct MapBranch {
+    state: State,
+    /// `[map, element_mask, vector_mask]`, refilled in place each frame.
+    inputs: [Arc<Tensor>; 3],
 }
 
 /// Wall time of the last [`HeadRunner::run`], by stage, milliseconds.
@@ -151,30 +222,49 @@ pub struct HeadRunner {
 pub struct HeadStages {
     pub view_ms: f64,
     pub fusion_ms: f64,
+    /// The BEV branch (reduction CNN, transformer encoder).
+    pub bev_ms: f64,
+    /// The map branch (map encoder, the queries' positional code): on the second core when
+    /// there is one, overlapped with the view graph, the fusion and the BEV branch.
+    pub map_ms: f64,
+    pub decoder_ms: f64,
+    /// The whole head, view graph to pose offset.
     pub head_ms: f64,
-}
-
-fn input_order(order: &[usize]) -> Vec<usize> {
-    let mut feed_of_input = vec![0; order.len()];
-    for (feed, &input) in order.iter().enumerate() {
-        feed_of_input[input] = feed;
-    }
-    feed_of_input
 }
 
 fn ms_since(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
+/// The first output of `graph` as f32 values.
+fn first_f32<'a>(out: &'a TVec<TValue>, graph: &'static str) -> Result<&'a [f32], InferError> {
+    out.first()
+        .and_then(|t| t.to_plain_array_view::<f32>().ok())
+        .and_then(|v| v.to_slice())
+        .ok_or(InferError::Run {
+            graph,
+            reason: "output is not f32".into(),
+        })
+}
+
+impl MapBranch {
+    /// Returns the map branch's outputs and the milliseconds.
+    fn run(&mut self, exec: Exec<'_>) -> Result<(TVec<TValue>, f64), InferError> {
+        let t = Instant::now();
+        let feed: TVec<TValue> = self
+            .inputs
+            .iter()
+            .map(|t| TValue::from_const(t.clone()))
+            .collect();
+        let out = exec("map", &mut self.state, feed).map_err(tract_run_err("map"))?;
+        Ok((out, ms_since(t)))
+    }
+}
+
 impl HeadRunner {
-    /// Sessions of the bundle's view and head graphs, the view fusion of the rig's tables,
-    /// and zeroed inputs. `threads` above 1 gives tract a pool of that many threads for the
-    /// matrix products.
-    pub fn new(
-        bundle: &Bundle,
-        tables: &HeadTables<'_>,
-        threads: usize,
-    ) -> Result<HeadRunner, InferError> {
+    /// Sessions of the bundle's view graph and head plans, the view fusion of the rig's
+    /// tables, and zeroed inputs.
+    pub fn new(bundle: &Bundle, tables: &HeadTables<'_>) -> Result<HeadRunner, InferError> {
         let session = |plan: &crate::bundle::Plan, file: &str| {
             spawn(plan, &bundle.dir.join(file)).map_err(|e| InferError::Run {
                 graph: "head",
@@ -182,15 +272,15 @@ impl HeadRunner {
             })
         };
         let files = &bundle.manifest.files;
-        let view = session(&bundle.view, &files.view.file)?;
-        let head = session(&bundle.head, &files.head.file)?;
-        let rows_in = files.view.outputs[0].shape[1];
+        let n_cams = bundle.manifest.n_cams;
+        let rows_per_cam = files.view.outputs[0].shape[1] / n_cams.max(1);
         let channels = files.view.outputs[0].shape[2];
         let fusion = ViewFusion::new(
             tables.index,
             tables.weight,
             tables.coverage,
-            rows_in,
+            n_cams,
+            rows_per_cam,
             channels,
         )?;
         let zeros = |name: &str| -> Result<Arc<Tensor>, InferError> {
@@ -206,28 +296,40 @@ impl HeadRunner {
                 .map(Arc::new)
                 .map_err(tract_run_err("head"))
         };
-        let inputs = [
-            zeros(HEAD_BEV_INPUT)?,
-            zeros(HEAD_MAP_INPUTS[0])?,
-            zeros(HEAD_MAP_INPUTS[1])?,
-            zeros(HEAD_MAP_INPUTS[2])?,
-        ];
-        if inputs[0].len() != fusion.cells() * channels {
+        let grid = zeros(HEAD_BEV_INPUT)?;
+        if grid.len() != fusion.cells() * channels {
             return Err(InferError::InputLength {
                 input: "bev",
                 expected: fusion.cells() * channels,
-                actual: inputs[0].len(),
+                actual: grid.len(),
             });
         }
-        Ok(HeadRunner {
-            view,
-            head,
-            n_cams: bundle.manifest.n_cams,
-            view_feed: input_order(&bundle.view_order),
-            head_feed: input_order(&bundle.head_order),
+        let n = bundle.manifest.n_cams;
+        let front = Front {
+            views: bundle
+                .views
+                .iter()
+                .map(|p| session(p, &files.view.file))
+                .collect::<Result<Vec<_>, _>>()?,
+            topviews: vec![None; n],
+            bev: session(&bundle.head.bev, &files.head.file)?,
             fusion,
-            inputs,
-            executor: (threads > 1).then(|| Executor::multithread(threads)),
+            grid,
+        };
+        let map = MapBranch {
+            state: session(&bundle.head.map, &files.head.file)?,
+            inputs: [
+                zeros(HEAD_MAP_INPUTS[0])?,
+                zeros(HEAD_MAP_INPUTS[1])?,
+                zeros(HEAD_MAP_INPUTS[2])?,
+            ],
+        };
+        Ok(HeadRunner {
+            front,
+            map,
+            decoder: session(&bundle.head.decoder, &files.head.file)?,
+            decoder_feed: bundle.head.decoder_feed.clone(),
+            n_cams: bundle.manifest.n_cams,
             stages: HeadStages::default(),
         })
     }
@@ -244,7 +346,7 @@ impl HeadRunner {
 
     /// The map input buffers to fill before [`run`](HeadRunner::run).
     pub fn map_inputs_mut(&mut self) -> Result<MapInputs<'_>, InferError> {
-        let [_, m, em, vm] = &mut self.inputs;
+        let [m, em, vm] = &mut self.map.inputs;
         Ok(MapInputs {
             map: refill::<f32>(m, "head", "map")?,
             element_mask: refill::<f32>(em, "head", "element_mask")?,
@@ -254,7 +356,8 @@ impl HeadRunner {
 
     /// The BEV grid of the last run (`[C, rows, cols]`), for parity checks.
     pub fn bev(&self) -> Result<&[f32], InferError> {
-        self.inputs[0]
+        self.front
+            .grid
             .to_plain_array_view::<f32>()
             .map_err(tract_run_err("head"))?
             .to_slice()
@@ -265,15 +368,70 @@ impl HeadRunner {
     }
 
     /// Runs the head on one feature map per camera (rig order) and the current map inputs.
-    pub fn run(&mut self, features: &[TValue]) -> Result<[f32; 3], InferError> {
-        self.run_with(features, &mut plain)
+    /// With `worker`: the first half of the cameras' view graphs there, the other half here;
+    /// then the map branch there, the fusion and the BEV branch here; then the decoder.
+    pub fn run(
+        &mut self,
+        features: &[TValue],
+        worker: Option<&Worker>,
+    ) -> Result<[f32; 3], InferError> {
+        self.check_features(features)?;
+        let Some(w) = worker else {
+            return self.run_with(features, &mut plain);
+        };
+        let t_head = Instant::now();
+        let panicked = |graph: &'static str| {
+            move |_| InferError::Run {
+                graph,
+                reason: "the second core's job panicked".into(),
+            }
+        };
+        let front = &mut self.front;
+        let half = front.views.len() / 2;
+        let (states_a, states_b) = front.views.split_at_mut(half);
+        let (slots_a, slots_b) = front.topviews.split_at_mut(half);
+        let mut views_a = Ok(());
+        let views_b = w
+            .join(
+                &mut || views_a = run_views(0, features, states_a, slots_a, &mut plain),
+                || run_views(half, features, states_b, slots_b, &mut plain),
+            )
+            .map_err(panicked("view"))?;
+        views_a?;
+        views_b?;
+        let view_ms = ms_since(t_head);
+        let map = &mut self.map;
+        let mut map_out = None;
+        let front_out = w
+            .join(&mut || map_out = Some(map.run(&mut plain)), || {
+                front.fuse_and_encode(&mut plain)
+            })
+            .map_err(panicked("map"))?;
+        let map_out = map_out.ok_or(InferError::Run {
+            graph: "map",
+            reason: "the second core did not run the map branch".into(),
+        })??;
+        self.finish(t_head, view_ms, front_out?, map_out, &mut plain)
     }
 
+    /// [`run`](HeadRunner::run) on this thread alone, each graph through `exec`
+    /// (`crate::profile`'s per-node clock, or a plain run).
     pub(crate) fn run_with(
         &mut self,
         features: &[TValue],
         exec: Exec<'_>,
     ) -> Result<[f32; 3], InferError> {
+        self.check_features(features)?;
+        let t_head = Instant::now();
+        let front = &mut self.front;
+        run_views(0, features, &mut front.views, &mut front.topviews, exec)?;
+        let view_ms = ms_since(t_head);
+        let map_out = self.map.run(exec)?;
+        let front_out = self.front.fuse_and_encode(exec)?;
+        self.finish(t_head, view_ms, front_out, map_out, exec)
+    }
+
+    fn check_features(&self, features: &[TValue]) -> Result<(), InferError> {
         if features.len() != self.n_cams {
             return Err(InferError::InputLength {
                 input: "features",
@@ -281,57 +439,54 @@ impl HeadRunner {
                 actual: features.len(),
             });
         }
-        let t_view = Instant::now();
-        let view_inputs: TVec<TValue> = self
-            .view_feed
-            .iter()
-            .map(|&cam| features[cam].clone())
-            .collect();
-        let (view, head, pool) = (&mut self.view, &mut self.head, &self.executor);
-        let mut run = |graph: &'static str, state: &mut State, inputs: TVec<TValue>| match pool {
-            Some(pool) => multithread_tract_scope(pool.clone(), || exec(graph, state, inputs)),
-            None => exec(graph, state, inputs),
+        Ok(())
+    }
+
+    /// The decoder on both branches' outputs; records the stage times.
+    fn finish(
+        &mut self,
+        t_head: Instant,
+        view_ms: f64,
+        (bev_out, [fusion_ms, bev_ms]): (TVec<TValue>, [f64; 2]),
+        (map_out, map_ms): (TVec<TValue>, f64),
+        exec: Exec<'_>,
+    ) -> Result<[f32; 3], InferError> {
+        let t_decoder = Instant::now();
+        let missing = |graph: &'static str, k: usize| InferError::Run {
+            graph,
+            reason: format!("no output {k} for the decoder"),
         };
-        let topviews = run("view", view, view_inputs).map_err(tract_run_err("view"))?;
-        let view_ms = ms_since(t_view);
-        let t_fusion = Instant::now();
-        {
-            let stacked = topviews
-                .first()
-                .and_then(|t| t.to_plain_array_view::<f32>().ok())
-                .and_then(|v| v.to_slice())
-                .ok_or(InferError::Run {
-                    graph: "view",
-                    reason: "output is not f32".into(),
-                })?;
-            let bev = refill::<f32>(&mut self.inputs[0], "head", "bev")?;
-            self.fusion.run(stacked, bev)?;
+        let mut feed: TVec<TValue> = TVec::new();
+        for &src in &self.decoder_feed {
+            feed.push(match src {
+                DecoderFeed::Bev(k) => bev_out.get(k).cloned().ok_or_else(|| missing("bev", k))?,
+                DecoderFeed::Map(k) => map_out.get(k).cloned().ok_or_else(|| missing("map", k))?,
+                DecoderFeed::Input(k) => TValue::from_const(
+                    self.map
+                        .inputs
+                        .get(k)
+                        .ok_or_else(|| missing("head", k))?
+                        .clone(),
+                ),
+            });
         }
-        drop(topviews);
-        let fusion_ms = ms_since(t_fusion);
-        let t_head = Instant::now();
-        let head_inputs: TVec<TValue> = self
-            .head_feed
-            .iter()
-            .map(|&feed| TValue::from_const(self.inputs[feed].clone()))
-            .collect();
-        let out = run("head", head, head_inputs).map_err(tract_run_err("head"))?;
-        let view = out
-            .first()
-            .and_then(|t| t.to_plain_array_view::<f32>().ok())
-            .filter(|v| v.len() == 3)
-            .ok_or(InferError::Run {
-                graph: "head",
-                reason: "output is not 3 f32".into(),
-            })?;
-        let mut delta = [0f32; 3];
-        for (d, v) in delta.iter_mut().zip(view.iter()) {
-            *d = *v;
+        drop((bev_out, map_out));
+        let out = exec("decoder", &mut self.decoder, feed).map_err(tract_run_err("decoder"))?;
+        let values = first_f32(&out, "decoder")?;
+        if values.len() != 3 {
+            return Err(InferError::Run {
+                graph: "decoder",
+                reason: format!("{} outputs values, expected 3", values.len()),
+            });
         }
+        let delta = [values[0], values[1], values[2]];
         drop(out);
         self.stages = HeadStages {
             view_ms,
             fusion_ms,
+            bev_ms,
+            map_ms,
+            decoder_ms: ms_since(t_decoder),
             head_ms: ms_since(t_head),
         };
         if !delta.iter().all(|v| v.is_finite()) {

@@ -4,16 +4,18 @@
 //! In the graph this was 24 Gathers (one per camera and tap), 24 broadcast Muls and a chain of
 //! Adds: a third of the head's time in tract (`bevloc profile`). Here the taps with a non-zero
 //! weight are compacted at start into one list per BEV cell (most cells are seen by one or two
-//! cameras, so 4 to 8 of the 24 taps remain), and a step gathers rows of C contiguous floats.
+//! cameras, so 4 to 8 of the 24 taps remain), and a step gathers rows of C contiguous floats
+//! from each camera's own top view (the cameras' view graphs run on two cores).
 //! The sum runs camera by camera, tap by tap, as the model's exported form and
 //! `model/bevloc_model/onnx_runner.fuse_views` do; no buffer is allocated after [`ViewFusion::new`].
 
 use crate::error::InferError;
 
-/// One bilinear tap: a row of the stacked top views and its weight.
+/// One bilinear tap: a camera, the offset of a row of its top view, and the weight.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Tap {
-    row: u32,
+    cam: u32,
+    offset: u32,
     weight: f32,
 }
 
@@ -21,8 +23,9 @@ struct Tap {
 #[derive(Debug, Clone)]
 pub struct ViewFusion {
     channels: usize,
-    /// Rows of the stacked top views (`n_cams * T`).
-    rows_in: usize,
+    n_cams: usize,
+    /// Rows of each camera's top view (T).
+    rows_per_cam: usize,
     /// Taps of cell `n` are `taps[start[n]..start[n + 1]]`, in camera then corner order.
     start: Vec<u32>,
     taps: Vec<Tap>,
@@ -33,16 +36,19 @@ pub struct ViewFusion {
 
 impl ViewFusion {
     /// From the warp tables (`index`, `weight` `[n_cams, corners, cells]`, `coverage`
-    /// `[cells]`), for top views of `rows_in` rows of `channels` floats.
+    /// `[cells]`; an index counts rows of the cameras' top views stacked, `cam * T + t`), for
+    /// `n_cams` top views of `rows_per_cam` (T) rows of `channels` floats.
     pub fn new(
         index: &[i64],
         weight: &[f32],
         coverage: &[f32],
-        rows_in: usize,
+        n_cams: usize,
+        rows_per_cam: usize,
         channels: usize,
     ) -> Result<ViewFusion, InferError> {
+        let rows_in = n_cams * rows_per_cam;
         let cells = coverage.len();
-        if cells == 0 || index.len() != weight.len() || index.len() % cells != 0 {
+        if cells == 0 || index.len() != weight.len() || !index.len().is_multiple_of(cells) {
             return Err(InferError::InputLength {
                 input: "warp_index",
                 expected: weight.len(),
@@ -68,7 +74,12 @@ impl ViewFusion {
                         graph: "view fusion",
                         reason: format!("warp index {i} outside the {rows_in} top-view rows"),
                     })?;
-                taps.push(Tap { row, weight: w });
+                let (cam, t) = (row as usize / rows_per_cam, row as usize % rows_per_cam);
+                taps.push(Tap {
+                    cam: cam as u32,
+                    offset: (t * channels) as u32,
+                    weight: w,
+                });
             }
         }
         start.push(taps.len() as u32);
@@ -80,7 +91,8 @@ impl ViewFusion {
         }
         Ok(ViewFusion {
             channels,
-            rows_in,
+            n_cams,
+            rows_per_cam,
             start,
             taps,
             coverage: coverage.to_vec(),
@@ -98,15 +110,22 @@ impl ViewFusion {
         self.taps.len()
     }
 
-    /// Fuses the stacked top views `[rows_in, C]` into `bev` `[C, cells]` (channel-major, the
-    /// head's `[1, C, rows, cols]`).
-    pub fn run(&mut self, topviews: &[f32], bev: &mut [f32]) -> Result<(), InferError> {
+    /// Fuses the cameras' top views (each `[T, C]`, rig order) into `bev` `[C, cells]`
+    /// (channel-major, the head's `[1, C, rows, cols]`).
+    pub fn run(&mut self, topviews: &[&[f32]], bev: &mut [f32]) -> Result<(), InferError> {
         let (c, cells) = (self.channels, self.cells());
-        if topviews.len() != self.rows_in * c {
+        if topviews.len() != self.n_cams {
             return Err(InferError::InputLength {
                 input: "topviews",
-                expected: self.rows_in * c,
+                expected: self.n_cams,
                 actual: topviews.len(),
+            });
+        }
+        if let Some(v) = topviews.iter().find(|v| v.len() != self.rows_per_cam * c) {
+            return Err(InferError::InputLength {
+                input: "topview",
+                expected: self.rows_per_cam * c,
+                actual: v.len(),
             });
         }
         if bev.len() != cells * c {
@@ -120,8 +139,9 @@ impl ViewFusion {
             acc.fill(0.0);
             let taps = &self.taps[self.start[n] as usize..self.start[n + 1] as usize];
             for tap in taps {
-                let r = tap.row as usize * c;
-                for (a, v) in acc.iter_mut().zip(&topviews[r..r + c]) {
+                let r = tap.offset as usize;
+                let view = topviews[tap.cam as usize];
+                for (a, v) in acc.iter_mut().zip(&view[r..r + c]) {
                     *a += *v * tap.weight;
                 }
             }
@@ -155,10 +175,10 @@ mod tests {
         let weight = [0.5, 1.0, 0.0, 0.5, 0.0, 0.0, 1.0, 0.25, 0.0, 0.0, 0.75, 0.0];
         let coverage = [2.0, 1.0, 1.0];
         let tv = [1.0, 10.0, 2.0, 20.0, 3.0, 30.0, 4.0, 40.0]; // rows [ch0, ch1]
-        let mut f = ViewFusion::new(&index, &weight, &coverage, 4, 2).unwrap();
+        let mut f = ViewFusion::new(&index, &weight, &coverage, 2, 2, 2).unwrap();
         assert_eq!(f.taps(), 6);
         let mut bev = [0.0; 6];
-        f.run(&tv, &mut bev).unwrap();
+        f.run(&[&tv[..4], &tv[4..]], &mut bev).unwrap();
         // cell 0: 0.5*row0 + 0.5*row1 + 1.0*row2 = (1.5 + 3, 15 + 30) / 2
         // cell 1: 1.0*row1 + 0.25*row3 + 0.75*row3 = (2 + 4, 20 + 40)
         // cell 2: nothing
@@ -167,10 +187,13 @@ mod tests {
 
     #[test]
     fn bad_tables_and_buffers_are_errors() {
-        assert!(ViewFusion::new(&[9], &[1.0], &[1.0], 4, 2).is_err());
-        assert!(ViewFusion::new(&[0], &[1.0], &[0.0], 4, 2).is_err());
-        let mut f = ViewFusion::new(&[0], &[1.0], &[1.0], 4, 2).unwrap();
-        assert!(f.run(&[0.0; 7], &mut [0.0; 2]).is_err());
-        assert!(f.run(&[0.0; 8], &mut [0.0; 3]).is_err());
+        assert!(ViewFusion::new(&[9], &[1.0], &[1.0], 2, 2, 2).is_err());
+        assert!(ViewFusion::new(&[0], &[1.0], &[0.0], 2, 2, 2).is_err());
+        let mut f = ViewFusion::new(&[0], &[1.0], &[1.0], 2, 2, 2).unwrap();
+        let v = [0.0; 4];
+        assert!(f.run(&[&v], &mut [0.0; 2]).is_err());
+        assert!(f.run(&[&v, &v[..3]], &mut [0.0; 2]).is_err());
+        assert!(f.run(&[&v, &v], &mut [0.0; 3]).is_err());
+        assert!(f.run(&[&v, &v], &mut [0.0; 2]).is_ok());
     }
 }

@@ -59,6 +59,17 @@ pub struct Files {
     pub head: GraphFile,
 }
 
+/// Where the head graph divides, as `model/bevloc_model/manifest.py` found it from the data
+/// flow (tensors named as the ONNX graph names them). The BEV branch (`bev` to
+/// `bev_outputs`) and the map branch (the map inputs to `map_outputs`) are independent; the
+/// decoder takes `decoder_inputs`, each one of the branches' outputs or a head input.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+pub struct HeadSplit {
+    pub bev_outputs: Vec<String>,
+    pub map_outputs: Vec<String>,
+    pub decoder_inputs: Vec<String>,
+}
+
 /// A file referenced by hash (the golden vectors).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct FileRef {
@@ -145,6 +156,8 @@ pub struct Manifest {
     pub warp: Warp,
     pub output: Output,
     pub rig: RigRef,
+    /// Where the runtime cuts the head into its two branches and the decoder.
+    pub head_split: HeadSplit,
     /// Measured accuracy, as the exporter wrote it (reported, not interpreted).
     #[serde(default)]
     pub metrics: serde_json::Value,

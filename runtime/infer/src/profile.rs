@@ -36,18 +36,40 @@ pub struct GraphProfile {
     pub ops: Vec<OpTime>,
 }
 
-/// Accumulates node times by operator name over several runs.
+/// What a profile's rows are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ProfileBy {
+    /// One row per operator kind, its nodes summed.
+    #[default]
+    Operator,
+    /// One row per node (its ONNX name and operator).
+    Node,
+}
+
+/// Accumulates node times by operator name (or node) over several runs.
 #[derive(Default)]
 struct OpClock {
+    by: ProfileBy,
     by_op: BTreeMap<String, (f64, usize)>,
 }
 
 impl OpClock {
+    fn new(by: ProfileBy) -> OpClock {
+        OpClock {
+            by,
+            by_op: BTreeMap::new(),
+        }
+    }
+
     fn exec(&mut self, state: &mut State, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
         state.run_plan_with_eval(inputs, |ctx, op_state, node, input| {
             let started = Instant::now();
             let out = eval(ctx, op_state, node, input);
-            let entry = self.by_op.entry(node.op().name().to_string()).or_default();
+            let key = match self.by {
+                ProfileBy::Operator => node.op().name().to_string(),
+                ProfileBy::Node => format!("{} ({})", node.name, node.op().name()),
+            };
+            let entry = self.by_op.entry(key).or_default();
             entry.0 += started.elapsed().as_secs_f64() * 1e3;
             entry.1 += 1;
             out
@@ -75,15 +97,17 @@ impl OpClock {
 }
 
 /// Profiles the trunk (camera 0 of the golden sample), the view graph, the view fusion (Rust,
-/// one line) and the head graph (`threads` as in [`HeadRunner::new`]) over `runs` runs each,
-/// after `warmup` unprofiled runs.
+/// one line), and the head's map branch, BEV branch and decoder, over `runs` runs each after
+/// `warmup` unprofiled runs. Everything runs on the calling thread, one graph after another
+/// (the per-node clock is not shared between threads), so the head's figures add up to its
+/// one-core time, not to its latency with the map branch on the second core.
 pub fn profile_bundle(
     bundle: &Bundle,
     golden: &Golden,
-    threads: usize,
+    by: ProfileBy,
     warmup: usize,
     runs: usize,
-) -> Result<[GraphProfile; 4], InferError> {
+) -> Result<Vec<GraphProfile>, InferError> {
     let n = bundle.manifest.n_cams;
     let mut trunk = TrunkRunner::new(bundle).map_err(|e| InferError::Run {
         graph: "trunk",
@@ -98,7 +122,7 @@ pub fn profile_bundle(
     for _ in 0..warmup {
         trunk.run()?;
     }
-    let mut clock = OpClock::default();
+    let mut clock = OpClock::new(by);
     let started = Instant::now();
     for _ in 0..runs {
         trunk.run_with(&mut |_, s, i| clock.exec(s, i))?;
@@ -110,7 +134,7 @@ pub fn profile_bundle(
         weight: &golden.warp_weight,
         coverage: &golden.coverage,
     };
-    let mut head = HeadRunner::new(bundle, &tables, threads)?;
+    let mut head = HeadRunner::new(bundle, &tables)?;
     {
         let m = head.map_inputs_mut()?;
         copy_checked(m.map, &golden.map, "map")?;
@@ -118,32 +142,39 @@ pub fn profile_bundle(
         copy_checked(m.vector_mask, &golden.vector_mask, "vector_mask")?;
     }
     for _ in 0..warmup {
-        head.run(&features)?;
+        head.run(&features, None)?;
     }
-    let (mut view_clock, mut head_clock) = (OpClock::default(), OpClock::default());
-    let (mut view_ms, mut fusion_ms, mut head_ms) = (0.0, 0.0, 0.0);
+    const GRAPHS: [&str; 4] = ["view", "map", "bev", "decoder"];
+    let mut clocks = GRAPHS.map(|_| OpClock::new(by));
+    let mut ms = [0.0f64; 5];
     for _ in 0..runs {
         head.run_with(&features, &mut |graph, s, i| {
-            if graph == "view" {
-                view_clock.exec(s, i)
-            } else {
-                head_clock.exec(s, i)
-            }
+            let k = GRAPHS.iter().position(|g| *g == graph).unwrap_or(0);
+            clocks[k].exec(s, i)
         })?;
         let st = head.stages();
-        view_ms += st.view_ms;
-        fusion_ms += st.fusion_ms;
-        head_ms += st.head_ms;
+        for (acc, v) in ms.iter_mut().zip([
+            st.view_ms,
+            st.map_ms,
+            st.bev_ms,
+            st.decoder_ms,
+            st.fusion_ms,
+        ]) {
+            *acc += v;
+        }
     }
-    let mut fusion = OpClock::default();
+    let mut fusion = OpClock::new(by);
     fusion
         .by_op
-        .insert("ViewFusion (Rust)".into(), (fusion_ms, runs));
-    Ok([
+        .insert("ViewFusion (Rust)".into(), (ms[4], runs));
+    let [view, map, bev, decoder] = clocks;
+    Ok(vec![
         trunk_profile,
-        view_clock.finish("view", runs, view_ms),
-        fusion.finish("fusion", runs, fusion_ms),
-        head_clock.finish("head", runs, head_ms),
+        view.finish("view", runs, ms[0]),
+        fusion.finish("fusion", runs, ms[4]),
+        map.finish("map branch", runs, ms[1]),
+        bev.finish("bev branch", runs, ms[2]),
+        decoder.finish("decoder", runs, ms[3]),
     ])
 }
 

@@ -118,6 +118,35 @@ fn a_view_graph_with_the_wrong_top_view_shape_is_named() {
 }
 
 #[test]
+fn a_head_split_at_a_tensor_the_graph_lacks_is_named() {
+    let dir = copy();
+    edit_manifest(dir.path(), |v| {
+        v["head_split"]["bev_outputs"][0] = "/no/such/tensor".into();
+        v["head_split"]["decoder_inputs"][0] = "/no/such/tensor".into();
+    });
+    let err = Bundle::open(dir.path()).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        matches!(err, BundleError::ManifestField { .. })
+            && msg.contains("head_split.bev_outputs")
+            && msg.contains("/no/such/tensor"),
+        "{msg}"
+    );
+    let dir = copy();
+    edit_manifest(dir.path(), |v| {
+        v["head_split"]["decoder_inputs"][0] = "bev".into()
+    });
+    let msg = Bundle::open(dir.path()).unwrap_err().to_string();
+    assert!(msg.contains("head_split.decoder_inputs"), "{msg}");
+    let dir = copy();
+    edit_manifest(dir.path(), |v| {
+        v.as_object_mut().unwrap().remove("head_split");
+    });
+    let msg = Bundle::open(dir.path()).unwrap_err().to_string();
+    assert!(msg.contains("head_split"), "{msg}");
+}
+
+#[test]
 fn every_shipped_graph_loads_in_tract() {
     for v in ["f32", "int8-qop"] {
         let b = Bundle::open(&shipped().join("..").join(v)).unwrap();

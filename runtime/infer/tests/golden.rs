@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use bevloc_infer::{Bundle, Golden, HeadRunner, HeadTables, TValue, TrunkRunner};
+use bevloc_infer::{Bundle, Golden, HeadRunner, HeadTables, TValue, TrunkRunner, Worker};
 
 fn bundle_dir(variant: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -49,14 +49,15 @@ fn replay(variant: &str, threads: usize) -> (f32, f32, f32, [f32; 3]) {
         weight: &golden.warp_weight,
         coverage: &golden.coverage,
     };
-    let mut head = HeadRunner::new(&bundle, &tables, threads).unwrap();
+    let mut head = HeadRunner::new(&bundle, &tables).unwrap();
+    let worker = (threads > 1).then(|| Worker::start("golden-head").unwrap());
     {
         let m = head.map_inputs_mut().unwrap();
         m.map.copy_from_slice(&golden.map);
         m.element_mask.copy_from_slice(&golden.element_mask);
         m.vector_mask.copy_from_slice(&golden.vector_mask);
     }
-    let delta = head.run(&feats).unwrap();
+    let delta = head.run(&feats, worker.as_ref()).unwrap();
     let bev_diff = max_abs_diff(head.bev().unwrap(), &golden.bev);
     (
         feat_diff,

@@ -1,5 +1,5 @@
 //! One persistent helper thread that runs a borrowed closure while the caller runs another,
-//! with no allocation per call: the second core of the per-camera work.
+//! with no allocation per call: the second core of the per-camera work and of the head.
 //!
 //! `std::thread::scope` would allocate a thread (handle, packet, stack) on every frame; this
 //! keeps one thread parked on a condition variable (futex-based on Linux, allocation-free)
