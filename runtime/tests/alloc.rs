@@ -78,11 +78,10 @@ fn steady_state_allocations_are_constant_and_all_in_tract() {
         let steady = &per_step[2..];
         eprintln!("threads {threads}: allocations per step {per_step:?}");
         let (lo, hi) = (steady.iter().min().unwrap(), steady.iter().max().unwrap());
-        // One thread: exactly constant. Two: tract's rayon pool takes jobs through a queue
-        // that allocates one block per 63 jobs, so a step now and then makes one more
-        // allocation (measured: 8525 or 8526); the bound leaves room for the pool's scheduling
-        // on a loaded machine while still catching a per-frame allocation in a loop.
-        let slack = if threads == 1 { 0 } else { 16 };
-        assert!(hi - lo <= slack, "threads {threads}: {per_step:?}");
+        // Exactly constant on one thread and on two: the second core's share (a lane, half the
+        // view graphs, the map branch) runs on bevloc's own worker, which hands over a
+        // borrowed closure without allocating (tract's rayon pool, no longer used, allocated
+        // a queue block every 63 jobs).
+        assert_eq!(lo, hi, "threads {threads}: {per_step:?}");
     }
 }
