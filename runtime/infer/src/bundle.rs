@@ -401,16 +401,27 @@ fn check_file(path: &Path, entry: &GraphFile, field: &str) -> Result<(), BundleE
         }
         hasher.update(&buf[..n]);
     }
+    check_digest(path, &format!("{field}.sha256"), &entry.sha256, hasher)
+}
+
+/// A finished SHA-256 against the manifest's hex digest (any case); a difference is a
+/// [`BundleError::Mismatch`] naming `field`.
+pub(crate) fn check_digest(
+    path: &Path,
+    field: &str,
+    expected: &str,
+    hasher: Sha256,
+) -> Result<(), BundleError> {
     let actual: String = hasher
         .finalize()
         .iter()
         .map(|b| format!("{b:02x}"))
         .collect();
-    if actual != entry.sha256.to_ascii_lowercase() {
+    if actual != expected.to_ascii_lowercase() {
         return Err(BundleError::Mismatch {
             path: path.to_path_buf(),
-            field: format!("{field}.sha256"),
-            expected: entry.sha256.clone(),
+            field: field.to_string(),
+            expected: expected.to_string(),
             actual,
         });
     }

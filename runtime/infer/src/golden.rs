@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use safetensors::SafeTensors;
 use sha2::{Digest, Sha256};
 
-use crate::bundle::Bundle;
+use crate::bundle::{Bundle, check_digest};
 use crate::error::BundleError;
 
 /// One golden frame, flattened in the graphs' layouts (camera-major where per camera).
@@ -47,18 +47,9 @@ impl Golden {
             path: path.clone(),
             source,
         })?;
-        let actual: String = Sha256::digest(&bytes)
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect();
-        if actual != entry.sha256.to_ascii_lowercase() {
-            return Err(BundleError::Mismatch {
-                path,
-                field: "golden.sha256".into(),
-                expected: entry.sha256.clone(),
-                actual,
-            });
-        }
+        let mut hasher = Sha256::new();
+        hasher.update(&bytes);
+        check_digest(&path, "golden.sha256", &entry.sha256, hasher)?;
         let syntax = |reason: String| BundleError::Golden {
             path: path.clone(),
             reason,
