@@ -129,6 +129,9 @@ pub struct RunArgs {
     /// Board profile (TOML); see board/profiles/.
     #[arg(long, value_name = "PROFILE")]
     pub config: PathBuf,
+    /// Only check the profile (its values and that its files exist), then exit.
+    #[arg(long)]
+    pub check: bool,
 }
 
 /// The map file argument shared by every subcommand.

@@ -1,90 +1,192 @@
-//! `bevloc run --config PROFILE`: the live loop. The board issue hardens it (UDP, signals,
-//! affinity); this is the loop itself: a source, an initial pose per set, one JSON line per
-//! pose on stdout.
+//! `bevloc run --config PROFILE`: the firmware-style loop. Start-up opens and allocates
+//! everything (profile, map, rig, model, cameras, sockets, buffers) and pins the process;
+//! the loop then takes one frame set at the camera rate, its initial pose, steps the
+//! localizer and sends one record per set, faults included. SIGTERM and SIGINT stop it
+//! cleanly between sets, with the sink flushed and the last pose logged.
 
-use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use bevloc_capture::{FrameSet, FrameSource, ReplaySource};
+use bevloc_calib::Rig;
+use bevloc_capture::{
+    FrameSet, FrameSource, ReplaySource, StreamSpec, V4l2Camera, V4l2Options, V4l2Source,
+};
+use bevloc_map::HdMap;
 use bevloc_runtime::{SimOptions, SimPath, SimSource, from_xyyaw};
 use bevloc_sim::Perturbation;
-use serde::Deserialize;
 
 use crate::cli::RunArgs;
 use crate::inputs::{BadInput, load_map, load_rig};
+use crate::pose_in::{Initial, InitialPoses};
+use crate::pose_out::{Outcome, Sink, fault_record, pose_record};
+use crate::profile::{Profile, SourceProfile, load_profile};
 use crate::session::{localizer, open_bundle};
-
-/// A board profile.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Profile {
-    pub map: PathBuf,
-    pub rig: PathBuf,
-    pub model: PathBuf,
-    #[serde(default = "two")]
-    pub threads: usize,
-    pub source: SourceProfile,
-}
-
-fn two() -> usize {
-    2
-}
-
-/// Where frames come from.
-#[derive(Debug, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
-pub enum SourceProfile {
-    /// Simulated route with ground truth and perturbed initial poses.
-    Sim { frames: usize, seed: u64 },
-    /// A recorded folder (bevloc-capture's replay format).
-    Replay { dir: PathBuf },
-}
-
-/// Reads and checks a profile: TOML syntax and keys (toml names the key), then that every
-/// file it names exists (named by key). Relative paths are relative to the profile's folder.
-pub fn load_profile(path: &Path) -> anyhow::Result<Profile> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| BadInput(format!("{}: cannot read: {e}", path.display())))?;
-    let mut p: Profile = toml::from_str(&text)
-        .map_err(|e| BadInput(format!("{}: {}", path.display(), e.to_string().trim())))?;
-    let base = path.parent().unwrap_or(Path::new("."));
-    let fix = |p: &mut PathBuf| {
-        if p.is_relative() {
-            *p = base.join(&*p);
-        }
-    };
-    fix(&mut p.map);
-    fix(&mut p.rig);
-    fix(&mut p.model);
-    if let SourceProfile::Replay { dir } = &mut p.source {
-        fix(dir);
-    }
-    let mut named: Vec<(&str, &Path)> = vec![("map", &p.map), ("rig", &p.rig), ("model", &p.model)];
-    if let SourceProfile::Replay { dir } = &p.source {
-        named.push(("source.dir", dir));
-    }
-    for (key, file) in named {
-        if !file.exists() {
-            return Err(BadInput(format!(
-                "{}: key `{key}`: {} does not exist",
-                path.display(),
-                file.display()
-            ))
-            .into());
-        }
-    }
-    Ok(p)
-}
 
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let p = load_profile(&args.config)?;
+    if args.check {
+        println!("{}: ok", args.config.display());
+        return Ok(());
+    }
+    // Pinned before any thread starts: the lane worker inherits the mask.
+    crate::affinity::pin(&p.cpus)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop)).context("cannot handle signals")?;
+    }
     let map = load_map(&p.map)?;
     let (rig, _) = load_rig(Some(&p.rig))?;
     let bundle = open_bundle(&p.model)?;
-    let mut source: Box<dyn FrameSource> = match &p.source {
-        SourceProfile::Sim { frames, seed } => Box::new(SimSource::new(
-            &map,
-            &rig,
+    let mut source = open_source(&p, &map, &rig)?;
+    let mut loc = localizer(&bundle, &rig, &map, source.streams(), p.threads)?;
+    drop(bundle); // the plans are in the localizer; the bundle's graphs are not needed
+    let mut poses = InitialPoses::open(&p.initial_pose)?;
+    let mut sink = Sink::open(&p.output.sink)?;
+    let mut set = FrameSet::new(source.streams())?;
+    let period = match p.source {
+        SourceProfile::Sim { rate_hz, .. } if rate_hz > 0.0 => {
+            Some(Duration::from_secs_f64(1.0 / rate_hz))
+        }
+        _ => None, // a camera source is paced by its cameras, a replay runs flat out
+    };
+    log::info!(
+        "running: {} cameras, model {}, {} thread(s)",
+        source.streams().len(),
+        loc.variant(),
+        p.threads
+    );
+    let mut cov = [0.0; 36];
+    let mut last: Option<[f64; 3]> = None;
+    let mut counts = Counts::default();
+    let mut next_at = Instant::now();
+    let mut i = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        if let Some(period) = period {
+            pace(&mut next_at, period, &mut counts.overruns);
+        }
+        match source.next_set(&mut set) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => {
+                // Reported, not dropped silently; the loop goes on with the next set.
+                let text = e.to_string();
+                log::error!("set {i}: {text}");
+                sink.send(&fault_record(
+                    &p.output,
+                    i,
+                    set.stamp_ns,
+                    Outcome::Error,
+                    None,
+                    &text,
+                ))?;
+                counts.faults += 1;
+                i += 1;
+                continue;
+            }
+        }
+        match poses.for_set(&set) {
+            Initial::Pose(initial) => match loc.step(&set, &from_xyyaw(initial)) {
+                Ok(est) => {
+                    sink.send(&pose_record(&p.output, i, initial, &est, &mut cov))?;
+                    last = Some([est.x, est.y, est.yaw]);
+                    counts.poses += 1;
+                }
+                Err(e) => {
+                    let text = e.to_string();
+                    log::error!("set {i}: {text}");
+                    sink.send(&fault_record(
+                        &p.output,
+                        i,
+                        set.stamp_ns,
+                        Outcome::Error,
+                        None,
+                        &text,
+                    ))?;
+                    counts.faults += 1;
+                }
+            },
+            Initial::Stale { age_ms } => {
+                log::warn!("set {i}: initial pose is {age_ms:.0} ms old: not localized");
+                let why = "initial pose older than initial_pose.max_age_ms";
+                sink.send(&fault_record(
+                    &p.output,
+                    i,
+                    set.stamp_ns,
+                    Outcome::StaleInitial,
+                    Some(age_ms),
+                    why,
+                ))?;
+                counts.faults += 1;
+            }
+            Initial::Missing => {
+                let why = "no initial pose for this set";
+                sink.send(&fault_record(
+                    &p.output,
+                    i,
+                    set.stamp_ns,
+                    Outcome::NoInitial,
+                    None,
+                    why,
+                ))?;
+                counts.faults += 1;
+            }
+        }
+        i += 1;
+    }
+    sink.flush().context("cannot flush the output")?;
+    let why = if stop.load(Ordering::Relaxed) {
+        "stopped by signal"
+    } else {
+        "source ended"
+    };
+    match last {
+        Some([x, y, yaw]) => log::info!(
+            "{why} after {i} sets ({} poses, {} faults, {} late, {} unsent); last pose x {x:.3} m, y {y:.3} m, yaw {:.3} deg",
+            counts.poses,
+            counts.faults,
+            counts.overruns,
+            sink.failed,
+            yaw.to_degrees()
+        ),
+        None => log::info!("{why} after {i} sets; no pose"),
+    }
+    Ok(())
+}
+
+#[derive(Default)]
+struct Counts {
+    poses: u64,
+    faults: u64,
+    /// Sets that started later than their period allowed (the step is slower than the rate).
+    overruns: u64,
+}
+
+/// Sleeps until the next period boundary; a late set starts at once and re-bases the clock
+/// (no burst of catch-up sets).
+fn pace(next_at: &mut Instant, period: Duration, overruns: &mut u64) {
+    let now = Instant::now();
+    if now < *next_at {
+        std::thread::sleep(*next_at - now);
+        *next_at += period;
+    } else {
+        if now > *next_at + period {
+            *overruns += 1;
+        }
+        *next_at = now + period;
+    }
+}
+
+fn open_source(p: &Profile, map: &HdMap, rig: &Rig) -> anyhow::Result<Box<dyn FrameSource>> {
+    Ok(match &p.source {
+        SourceProfile::Sim {
+            frames,
+            seed,
+            rate_hz,
+        } => Box::new(SimSource::new(
+            map,
+            rig,
             SimOptions {
                 seed: *seed,
                 path: SimPath::Route {
@@ -92,47 +194,44 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
                     spacing_m: 1.0,
                 },
                 perturbation: Perturbation::PAPER,
-                period_ns: 100_000_000,
+                period_ns: if *rate_hz > 0.0 {
+                    (1e9 / rate_hz) as u64
+                } else {
+                    100_000_000
+                },
             },
         )?),
         SourceProfile::Replay { dir } => {
             Box::new(ReplaySource::open(dir).map_err(|e| BadInput(e.to_string()))?)
         }
-    };
-    let mut loc = localizer(&bundle, &rig, &map, source.streams(), p.threads)?;
-    let mut set = FrameSet::new(source.streams())?;
-    let mut i = 0u64;
-    loop {
-        match source.next_set(&mut set) {
-            Ok(true) => {}
-            Ok(false) => break,
-            Err(e) => {
-                // Reported, not dropped silently; the loop goes on with the next set.
-                log::error!("set {i}: {e}");
-                println!("{}", serde_json::json!({"set": i, "error": e.to_string()}));
-                i += 1;
-                continue;
-            }
+        SourceProfile::V4l2 {
+            cameras,
+            tolerance_ms,
+            timeout_ms,
+        } => {
+            let cams: Vec<V4l2Camera> = cameras
+                .iter()
+                .map(|c| V4l2Camera {
+                    device: c.device.clone(),
+                    spec: StreamSpec {
+                        camera: c.name.clone(),
+                        width: c.width,
+                        height: c.height,
+                        format: c.format,
+                    },
+                    fps: c.fps,
+                })
+                .collect();
+            let opts = V4l2Options {
+                tolerance_ns: (tolerance_ms * 1e6) as u64,
+                timeout: Duration::from_millis(*timeout_ms),
+                ..V4l2Options::default()
+            };
+            // At start a camera that cannot be opened is bad input naming it.
+            Box::new(
+                V4l2Source::open(&cams, opts)
+                    .map_err(|e| BadInput(format!("source.cameras: {e}")))?,
+            )
         }
-        let Some(initial) = set.initial else {
-            println!(
-                "{}",
-                serde_json::json!({"set": i, "error": "no initial pose for this set"})
-            );
-            i += 1;
-            continue;
-        };
-        match loc.step(&set, &from_xyyaw(initial)) {
-            Ok(est) => println!("{}", serde_json::to_string(&est).context("pose to JSON")?),
-            Err(e) => {
-                log::error!("set {i}: {e}");
-                println!(
-                    "{}",
-                    serde_json::json!({"set": i, "stamp_ns": set.stamp_ns, "error": e.to_string()})
-                );
-            }
-        }
-        i += 1;
-    }
-    Ok(())
+    })
 }

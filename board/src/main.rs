@@ -4,6 +4,7 @@
 //! module and returns `anyhow::Result`. Exit codes are documented in [`cli::Cli`]: 0 success,
 //! 1 failure while working, 2 usage error or bad input.
 
+mod affinity;
 mod cli;
 mod cmd_dataset;
 mod cmd_demo;
@@ -14,6 +15,9 @@ mod cmd_render;
 mod cmd_run;
 mod inputs;
 mod overlay;
+mod pose_in;
+mod pose_out;
+mod profile;
 mod session;
 mod topdown;
 

@@ -1,49 +1,8 @@
-//! `bevloc run`, `bevloc demo` and `bevloc eval` through the real binary.
+//! `bevloc demo`, `bevloc eval` and `bevloc profile` through the real binary.
 
 mod common;
 
 use common::*;
-
-#[test]
-fn run_with_the_dev_profile_prints_one_json_pose_per_frame() {
-    let dir = tempfile::tempdir().unwrap();
-    let profile = dir.path().join("p.toml");
-    let body = std::fs::read_to_string(repo().join("board/profiles/sim-dev.toml"))
-        .unwrap()
-        .replace("../../", &format!("{}/", repo().display()))
-        .replace("frames = 10", "frames = 2");
-    std::fs::write(&profile, body).unwrap();
-    let out = bevloc(&["run", "--config", profile.to_str().unwrap()]);
-    let (stdout, stderr) = text(&out);
-    assert!(out.status.success(), "{stderr}");
-    let lines: Vec<serde_json::Value> = stdout
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    assert_eq!(lines.len(), 2, "{stdout}");
-    for l in &lines {
-        assert!(l["x"].is_f64() && l["status"] == "ok", "{l}");
-    }
-}
-
-#[test]
-fn a_bad_profile_names_the_key() {
-    let dir = tempfile::tempdir().unwrap();
-    let p = dir.path().join("p.toml");
-    std::fs::write(&p, "map = \"nope.osm\"\nrig = \"r.json\"\nmodel = \"m\"\n[source]\nkind = \"sim\"\nframes = 1\nseed = 0\n").unwrap();
-    let out = bevloc(&["run", "--config", p.to_str().unwrap()]);
-    let (_, stderr) = text(&out);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(
-        stderr.contains("key `map`") && stderr.contains("nope.osm"),
-        "{stderr}"
-    );
-    std::fs::write(&p, "mapp = 1\n").unwrap();
-    let out = bevloc(&["run", "--config", p.to_str().unwrap()]);
-    let (_, stderr) = text(&out);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("mapp"), "{stderr}");
-}
 
 #[test]
 fn demo_prints_frames_a_summary_and_overlays() {

@@ -1,0 +1,362 @@
+//! What `bevloc run` sends per frame set: the fields of ROS 2
+//! `geometry_msgs/PoseWithCovarianceStamped` (header with the images' stamp and the frame id,
+//! pose, 6x6 covariance) plus bevloc's own (status, Δ, latency), as one JSON object; and the
+//! sinks it goes to (stdout, a file, UDP). Every set gives one record, faults included.
+
+use std::fs::File;
+use std::io::Write;
+use std::net::{SocketAddr, UdpSocket};
+
+use bevloc_runtime::{Latency, PoseEstimate, Status};
+use serde::Serialize;
+
+use crate::inputs::BadInput;
+use crate::profile::{OutputProfile, Sigma, SinkProfile};
+
+/// `builtin_interfaces/Time`.
+#[derive(Debug, Serialize)]
+pub struct Time {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl Time {
+    pub fn from_ns(ns: u64) -> Time {
+        Time {
+            // ROS 2 stamps are int32 seconds: a monotonic camera clock is far inside that.
+            sec: (ns / 1_000_000_000).min(i32::MAX as u64) as i32,
+            nanosec: (ns % 1_000_000_000) as u32,
+        }
+    }
+}
+
+/// `std_msgs/Header`.
+#[derive(Debug, Serialize)]
+pub struct Header<'a> {
+    pub stamp: Time,
+    pub frame_id: &'a str,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Point {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Quaternion {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub w: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Pose {
+    pub position: Point,
+    pub orientation: Quaternion,
+}
+
+/// `geometry_msgs/PoseWithCovariance`: covariance row-major over (x, y, z, rot x, rot y, rot z).
+#[derive(Debug, Serialize)]
+pub struct PoseWithCovariance<'a> {
+    pub pose: Pose,
+    pub covariance: &'a [f64],
+}
+
+/// The set's outcome beyond the ROS fields.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    Ok,
+    Degraded,
+    Unconstrained,
+    /// The initial pose was too old: the set was not localized.
+    StaleInitial,
+    /// No initial pose yet.
+    NoInitial,
+    /// The set could not be captured or localized (see `error`).
+    Error,
+}
+
+impl From<Status> for Outcome {
+    fn from(s: Status) -> Outcome {
+        match s {
+            Status::Ok => Outcome::Ok,
+            Status::Degraded => Outcome::Degraded,
+            Status::Unconstrained => Outcome::Unconstrained,
+        }
+    }
+}
+
+#[derive(Debug, Serialize)]
+pub struct Extras<'a> {
+    /// The set's index since start.
+    pub set: u64,
+    pub status: Outcome,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub initial: Option<[f64; 3]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub delta: Option<[f64; 3]>,
+    #[serde(skip_serializing_if = "<[u8]>::is_empty")]
+    pub missing_cameras: &'a [u8],
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub map_elements: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub initial_age_ms: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latency: Option<Latency>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<&'a str>,
+}
+
+/// One output record. Faults carry no `pose`.
+#[derive(Debug, Serialize)]
+pub struct Record<'a> {
+    pub header: Header<'a>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pose: Option<PoseWithCovariance<'a>>,
+    pub bevloc: Extras<'a>,
+}
+
+/// Variance given to what a planar localizer does not observe (z, roll, pitch): large, so a
+/// fusing consumer ignores those axes.
+pub const UNOBSERVED_VARIANCE: f64 = 1e6;
+
+/// The 6x6 covariance of a pose at `yaw` whose errors have the vehicle-frame sigmas `s`: the
+/// longitudinal/lateral block rotated into the map frame.
+pub fn covariance(s: &Sigma, yaw: f64) -> [f64; 36] {
+    let (sin, cos) = yaw.sin_cos();
+    let (a, b) = (s.longitudinal_m.powi(2), s.lateral_m.powi(2));
+    let mut c = [0.0; 36];
+    c[0] = cos * cos * a + sin * sin * b; // xx
+    c[1] = cos * sin * (a - b); // xy
+    c[6] = c[1]; // yx
+    c[7] = sin * sin * a + cos * cos * b; // yy
+    c[14] = UNOBSERVED_VARIANCE;
+    c[21] = UNOBSERVED_VARIANCE;
+    c[28] = UNOBSERVED_VARIANCE;
+    c[35] = s.yaw_deg.to_radians().powi(2);
+    c
+}
+
+/// The record of a localized set. `initial` is the pose it started from.
+pub fn pose_record<'a>(
+    out: &'a OutputProfile,
+    set: u64,
+    initial: [f64; 3],
+    est: &'a PoseEstimate,
+    cov: &'a mut [f64; 36],
+) -> Record<'a> {
+    // An unconstrained pose is the initial one passed through: it has the initial pose's error.
+    let sigma = match est.status {
+        Status::Unconstrained => &out.initial_sigma,
+        Status::Ok | Status::Degraded => &out.sigma,
+    };
+    *cov = covariance(sigma, est.yaw);
+    let half = est.yaw / 2.0;
+    Record {
+        header: Header {
+            stamp: Time::from_ns(est.stamp_ns),
+            frame_id: &out.frame_id,
+        },
+        pose: Some(PoseWithCovariance {
+            pose: Pose {
+                position: Point {
+                    x: est.x,
+                    y: est.y,
+                    z: 0.0,
+                },
+                orientation: Quaternion {
+                    x: 0.0,
+                    y: 0.0,
+                    z: half.sin(),
+                    w: half.cos(),
+                },
+            },
+            covariance: &cov[..],
+        }),
+        bevloc: Extras {
+            set,
+            status: est.status.into(),
+            initial: Some(initial),
+            delta: Some(est.delta),
+            missing_cameras: &est.missing_cameras,
+            map_elements: Some(est.map_elements),
+            initial_age_ms: None,
+            latency: Some(est.latency),
+            error: None,
+        },
+    }
+}
+
+/// The record of a set that was not localized.
+pub fn fault_record<'a>(
+    out: &'a OutputProfile,
+    set: u64,
+    stamp_ns: u64,
+    status: Outcome,
+    initial_age_ms: Option<f64>,
+    error: &'a str,
+) -> Record<'a> {
+    Record {
+        header: Header {
+            stamp: Time::from_ns(stamp_ns),
+            frame_id: &out.frame_id,
+        },
+        pose: None,
+        bevloc: Extras {
+            set,
+            status,
+            initial: None,
+            delta: None,
+            missing_cameras: &[],
+            map_elements: None,
+            initial_age_ms,
+            latency: None,
+            error: Some(error),
+        },
+    }
+}
+
+/// Where records go. The line buffer is allocated once; a record is one write.
+pub struct Sink {
+    kind: SinkKind,
+    line: Vec<u8>,
+    /// Records that could not be sent (UDP only: a network fault does not stop the loop).
+    pub failed: u64,
+}
+
+enum SinkKind {
+    Stdout(std::io::Stdout),
+    File(File),
+    Udp(UdpSocket, SocketAddr),
+}
+
+impl Sink {
+    pub fn open(p: &SinkProfile) -> anyhow::Result<Sink> {
+        let kind = match p {
+            SinkProfile::Stdout => SinkKind::Stdout(std::io::stdout()),
+            SinkProfile::File { path } => SinkKind::File(
+                std::fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(path)
+                    .map_err(|e| {
+                        BadInput(format!(
+                            "output.sink.path: cannot open {}: {e}",
+                            path.display()
+                        ))
+                    })?,
+            ),
+            SinkProfile::Udp { to } => {
+                let any: SocketAddr = if to.is_ipv4() {
+                    "0.0.0.0:0".parse()?
+                } else {
+                    "[::]:0".parse()?
+                };
+                let socket = UdpSocket::bind(any)
+                    .map_err(|e| BadInput(format!("output.sink.to: cannot open a socket: {e}")))?;
+                SinkKind::Udp(socket, *to)
+            }
+        };
+        Ok(Sink {
+            kind,
+            line: Vec::with_capacity(8192),
+            failed: 0,
+        })
+    }
+
+    /// Writes one record. A stdout or file error is returned (the loop stops); a UDP send
+    /// error is logged and counted.
+    pub fn send(&mut self, r: &Record) -> anyhow::Result<()> {
+        self.line.clear();
+        serde_json::to_writer(&mut self.line, r)?;
+        match &mut self.kind {
+            SinkKind::Stdout(out) => {
+                self.line.push(b'\n');
+                let mut lock = out.lock();
+                lock.write_all(&self.line)?;
+                lock.flush()?;
+            }
+            SinkKind::File(f) => {
+                self.line.push(b'\n');
+                f.write_all(&self.line)?;
+            }
+            SinkKind::Udp(socket, to) => {
+                if let Err(e) = socket.send_to(&self.line, *to) {
+                    self.failed += 1;
+                    log::warn!("output to {to}: {e} ({} failed so far)", self.failed);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Makes everything written durable (file: fsync).
+    pub fn flush(&mut self) -> anyhow::Result<()> {
+        match &mut self.kind {
+            SinkKind::Stdout(out) => out.flush()?,
+            SinkKind::File(f) => f.sync_data()?,
+            SinkKind::Udp(..) => {}
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_covariance_turns_with_the_car() {
+        let s = Sigma {
+            longitudinal_m: 2.0,
+            lateral_m: 1.0,
+            yaw_deg: 1.0,
+        };
+        // Facing east: longitudinal is map x.
+        let c = covariance(&s, 0.0);
+        assert!((c[0] - 4.0).abs() < 1e-12 && (c[7] - 1.0).abs() < 1e-12 && c[1].abs() < 1e-12);
+        // Facing north: longitudinal is map y.
+        let c = covariance(&s, std::f64::consts::FRAC_PI_2);
+        assert!((c[0] - 1.0).abs() < 1e-12 && (c[7] - 4.0).abs() < 1e-12 && c[1].abs() < 1e-12);
+        // At 45 degrees the axes correlate; the trace is kept.
+        let c = covariance(&s, std::f64::consts::FRAC_PI_4);
+        assert!((c[1] - 1.5).abs() < 1e-12 && (c[0] + c[7] - 5.0).abs() < 1e-12);
+        assert_eq!(c[1], c[6]);
+        assert!((c[35] - 1f64.to_radians().powi(2)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_pose_record_has_the_ros_fields() {
+        let out = OutputProfile::default();
+        let est = PoseEstimate {
+            stamp_ns: 3_250_000_000,
+            x: 1.0,
+            y: 2.0,
+            yaw: std::f64::consts::PI,
+            delta: [0.1, 0.2, 0.0],
+            status: Status::Degraded,
+            missing_cameras: heapless::Vec::from_slice(&[4]).unwrap(),
+            map_elements: 12,
+            latency: Latency::default(),
+        };
+        let mut cov = [0.0; 36];
+        let r = pose_record(&out, 7, [1.0, 2.0, 3.0], &est, &mut cov);
+        let v = serde_json::to_value(&r).unwrap();
+        assert_eq!(v["header"]["stamp"]["sec"], 3);
+        assert_eq!(v["header"]["stamp"]["nanosec"], 250_000_000);
+        assert_eq!(v["header"]["frame_id"], "map");
+        assert!((v["pose"]["pose"]["orientation"]["z"].as_f64().unwrap() - 1.0).abs() < 1e-12);
+        assert_eq!(v["pose"]["covariance"].as_array().unwrap().len(), 36);
+        assert_eq!(v["bevloc"]["status"], "degraded");
+        assert_eq!(v["bevloc"]["missing_cameras"][0], 4);
+        let f = fault_record(&out, 8, 5, Outcome::StaleInitial, Some(300.0), "stale");
+        let v = serde_json::to_value(&f).unwrap();
+        assert!(v.get("pose").is_none());
+        assert_eq!(v["bevloc"]["status"], "stale_initial");
+        assert_eq!(v["bevloc"]["initial_age_ms"], 300.0);
+    }
+}
