@@ -4,41 +4,22 @@
 //! Run pinned to two cores: `taskset -c 0,1 cargo bench -p bevloc-benches --bench step`.
 
 use std::hint::black_box;
-use std::path::{Path, PathBuf};
 
-use bevloc_calib::Rig;
-use bevloc_capture::{Decoder, FrameSet, FrameSource};
+use bevloc_benches::{Inputs, inputs, root};
+use bevloc_capture::Decoder;
 use bevloc_infer::{Bundle, Golden, HeadRunner, HeadTables, TValue, Tensor, TrunkRunner, Worker};
 use bevloc_preprocess::{PreprocessSpec, Resizer};
-use bevloc_runtime::{Localizer, LocalizerOptions, SimOptions, SimPath, SimSource, from_xyyaw};
-use bevloc_sim::Perturbation;
+use bevloc_runtime::{Localizer, LocalizerOptions};
 use criterion::{Criterion, criterion_group, criterion_main};
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
 fn bench(c: &mut Criterion) {
-    let map = bevloc_map::load_map(
-        &root().join("runtime/map/maps/tokyo_tier4/lanelet2_map.osm"),
-        &bevloc_map::LoadOptions::default(),
-    )
-    .unwrap();
-    let rig = Rig::load(root().join("calib/rigs/nuscenes_like.json")).unwrap();
-    let mut src = SimSource::new(
-        &map,
-        &rig,
-        SimOptions {
-            seed: 1,
-            path: SimPath::Random { frames: 1 },
-            perturbation: Perturbation::PAPER,
-            period_ns: 100_000_000,
-        },
-    )
-    .unwrap();
-    let mut set = FrameSet::new(src.streams()).unwrap();
-    assert!(src.next_set(&mut set).unwrap());
-    let init = from_xyyaw(set.initial.unwrap());
+    let Inputs {
+        map,
+        rig,
+        streams,
+        set,
+        initial: init,
+    } = inputs();
     let mut g = c.benchmark_group("step");
     g.sample_size(30);
     for variant in ["f32", "int8-qop"] {
@@ -48,7 +29,7 @@ fn bench(c: &mut Criterion) {
                 threads,
                 ..LocalizerOptions::default()
             };
-            let mut loc = Localizer::new(&b, &rig, &map, src.streams(), opts).unwrap();
+            let mut loc = Localizer::new(&b, &rig, &map, &streams, opts).unwrap();
             g.bench_function(format!("{variant}/{threads}t"), |bch| {
                 bch.iter(|| black_box(loc.step(&set, &init).unwrap()))
             });
