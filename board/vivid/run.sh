@@ -96,6 +96,12 @@ echo "v4l2-check-start"
 RUST_LOG=info RUST_LOG_STYLE=never /bevloc-v4l2-check --devices $list --width $width --height $height --format yuyv \
     --fps $fps --sets $sets --max-sets 60 --tolerance-ms $tolerance_ms --timeout-ms 3000
 echo "v4l2-check-exit=\$?"
+echo "v4l2-unplug-start"
+# A camera that disappears mid-run: camera 2 unplugged (vivid's Disconnect control) after the
+# first complete set; the source must report it missing, reopen it and give complete sets again.
+RUST_LOG=info RUST_LOG_STYLE=never /bevloc-v4l2-check --devices $list --width $width --height $height --format yuyv \
+    --fps $fps --sets 3 --max-sets 80 --tolerance-ms $tolerance_ms --timeout-ms 500 --disconnect 2
+echo "v4l2-unplug-exit=\$?"
 poweroff -f
 INIT
 chmod +x "$ird/init"
@@ -105,8 +111,14 @@ echo "-- boot ($kver, ${qemu[0]}, TCG)"
 start=$(date +%s)
 timeout 600 "${qemu[@]}" -kernel "$work/kroot/boot/vmlinuz-$kver" -initrd "$work/initramfs.cpio.gz" \
     -append "console=$console panic=-1 loglevel=3" -nographic -no-reboot -monitor none \
-    | tr -d '\r' | tee "$work/console.log" | sed -n '/v4l2-check-start/,/v4l2-check-exit/p'
+    | tr -d '\r' | tee "$work/console.log" | sed -n '/v4l2-check-start/,/v4l2-unplug-exit/p'
 echo "-- $(($(date +%s) - start)) s from boot to power-off"
 rc=$(sed -n 's/^v4l2-check-exit=\([0-9]*\)$/\1/p' "$work/console.log")
-[ -n "$rc" ] || { echo "the check did not run; console: $work/console.log"; tail -20 "$work/console.log"; exit 1; }
-exit "$rc"
+unplug=$(sed -n 's/^v4l2-unplug-exit=\([0-9]*\)$/\1/p' "$work/console.log")
+if [ -z "$rc" ] || [ -z "$unplug" ]; then
+    echo "the checks did not run; console: $work/console.log"
+    tail -20 "$work/console.log"
+    exit 1
+fi
+echo "-- capture check exit $rc, unplug check exit $unplug"
+[ "$rc" = 0 ] && [ "$unplug" = 0 ]

@@ -3,6 +3,11 @@
 //! resize), printing one JSON line per set. It exits 0 once `--sets` complete, synchronized
 //! sets are in, 1 if they are not within `--max-sets` tries, 2 on bad arguments.
 //!
+//! With `--disconnect K`, it presses camera K's vivid "Disconnect" control (a simulated USB
+//! unplug) after the first complete set: the source must then report sets with that camera
+//! missing, reopen it with back-off once its handles are closed, and deliver complete sets
+//! again, all within `--max-sets`.
+//!
 //! It is the payload of the vivid harness (board/vivid/): a static binary small enough for an
 //! initramfs, with no model or map.
 
@@ -47,6 +52,26 @@ struct Args {
     /// Wait per frame, milliseconds.
     #[arg(long, default_value_t = 2000)]
     timeout_ms: u64,
+    /// Unplug this camera (index) through vivid's Disconnect control after the first
+    /// complete set, and require it back.
+    #[arg(long)]
+    disconnect: Option<usize>,
+}
+
+/// Presses the device's "Disconnect" button control (vivid's simulated unplug).
+fn press_disconnect(device: &std::path::Path) -> Result<(), String> {
+    let dev = v4l::Device::with_path(device).map_err(|e| format!("{}: {e}", device.display()))?;
+    let ctrl = dev
+        .query_controls()
+        .map_err(|e| format!("{}: controls: {e}", device.display()))?
+        .into_iter()
+        .find(|c| c.name == "Disconnect")
+        .ok_or_else(|| format!("{}: no Disconnect control (not vivid?)", device.display()))?;
+    dev.set_control(v4l::control::Control {
+        id: ctrl.id,
+        value: v4l::control::Value::None,
+    })
+    .map_err(|e| format!("{}: press Disconnect: {e}", device.display()))
 }
 
 fn main() -> ExitCode {
@@ -118,7 +143,17 @@ fn run(a: &Args) -> Result<bool, String> {
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| e.to_string())?;
     let mut out = vec![0u8; resizer.dst_len()];
+    if let Some(k) = a.disconnect
+        && k >= cams.len()
+    {
+        return Err(format!(
+            "--disconnect {k}: there are {} cameras",
+            cams.len()
+        ));
+    }
     let (mut good, started) = (0, Instant::now());
+    // The unplug's phases: pressed at set `at`, camera seen missing, seen back complete.
+    let (mut unplugged_at, mut seen_missing, mut seen_back) = (None, false, false);
     for i in 0..a.max_sets {
         source.next_set(&mut set).map_err(|e| e.to_string())?;
         let stamps: Vec<u64> = set
@@ -143,6 +178,21 @@ fn run(a: &Args) -> Result<bool, String> {
             means.push(out.iter().map(|&v| f64::from(v)).sum::<f64>() / out.len() as f64);
         }
         let complete = set.present() == set.slots.len() && !set.unsynchronized;
+        if let Some(k) = a.disconnect {
+            match unplugged_at {
+                None if complete => {
+                    press_disconnect(&cams[k].device)?;
+                    println!(
+                        "v4l2-check: pressed Disconnect on {} after set {i}",
+                        cams[k].device.display()
+                    );
+                    unplugged_at = Some(i);
+                }
+                Some(_) if !set.slots[k].present => seen_missing = true,
+                Some(_) if seen_missing && complete => seen_back = true,
+                _ => {}
+            }
+        }
         println!(
             "{}",
             serde_json::json!({
@@ -154,7 +204,8 @@ fn run(a: &Args) -> Result<bool, String> {
         );
         if complete {
             good += 1;
-            if good == a.sets {
+            let unplug_done = a.disconnect.is_none() || seen_back;
+            if good >= a.sets && unplug_done {
                 println!(
                     "v4l2-check: ok: {good} synchronized sets of {} cameras ({}x{} {}) in {} tries, {:.1} s; reopens {:?}",
                     cams.len(),
