@@ -17,17 +17,16 @@ ls -l "target/$target/release/bevloc"
 file "target/$target/release/bevloc" 2>/dev/null || true
 
 echo "-- the runtime's tests under qemu-aarch64-static"
-# Every unit and integration test of the crates without inference, then the inference tests
-# that check the numbers and determinism: the f32 golden parity against onnxruntime's vectors
-# (1e-4) and the bit-identity across runs and thread counts. The int8 golden, the allocation
-# count and the rest of the pipeline tests pass under qemu too (board/README.md) but take
-# about 20 minutes there, so CI leaves them to the x86-64 run.
-tq() { cargo test --quiet --target "$target" "$@"; }
-tq -p bevloc-calib -p bevloc-preprocess -p bevloc-map -p bevloc-capture
-tq -p bevloc-infer --lib --test bundle_errors
-tq -p bevloc-infer --test golden f32_bundle_matches_onnxruntime
-tq -p bevloc-runtime --lib
-tq -p bevloc-runtime --test pipeline the_same_inputs_give_the_same_bits
+# The runtime's six crates in one cargo call (one call: selecting crates one by one changes
+# the features cargo unifies and rebuilds tract each time). Every test runs but the ones that
+# only repeat inference many times, about 17 times slower under qemu: the int8 golden and
+# int8 pipeline tests, the allocation count (3 + 16 steps) and the YUYV/MJPEG localization.
+# Kept: the f32 golden parity with onnxruntime's vectors (1e-4), the head's bit-identity on one
+# and two threads, the pipeline's bit-identity across runs and thread counts, and every error
+# and degraded-state test.
+cargo test --quiet --target "$target" \
+    -p bevloc-calib -p bevloc-preprocess -p bevloc-map -p bevloc-capture -p bevloc-infer -p bevloc-runtime \
+    -- --skip int8 --skip steady_state_allocations --skip yuyv_and_mjpeg
 
 echo "-- $frames end-to-end frames, aarch64 (qemu) against x86-64"
 cargo build --quiet --release -p bevloc-board
