@@ -18,15 +18,17 @@ file "target/$target/release/bevloc" 2>/dev/null || true
 
 echo "-- the runtime's tests under qemu-aarch64-static"
 # The runtime's six crates in one cargo call (one call: selecting crates one by one changes
-# the features cargo unifies and rebuilds tract each time). Every test runs but the ones that
-# only repeat inference many times, about 17 times slower under qemu: the int8 golden and
-# int8 pipeline tests, the allocation count (3 + 16 steps) and the YUYV/MJPEG localization.
-# Kept: the f32 golden parity with onnxruntime's vectors (1e-4), the head's bit-identity on one
-# and two threads, the pipeline's bit-identity across runs and thread counts, and every error
-# and degraded-state test.
+# the features cargo unifies and rebuilds tract each time). Left out: the tests that render
+# simulated frames or repeat inference many times in the test profile, where qemu is far more
+# than 17 times slower (the renderer is built at opt-level 1 there): the runtime's pipeline
+# and allocation tests and the int8 golden. Kept: every unit test, the bundle error tests, the
+# f32 golden parity with onnxruntime's vectors (1e-4) and the head's bit-identity on one and
+# two threads (199 s here). The pipeline runs end to end below, on the release build.
+skip=(int8 steady_state_allocations the_same_inputs_give_the_same_bits a_missing_camera
+    nan_and_off_map too_few_map_elements frames_of_the_wrong_size a_rig_that_is_not yuyv_and_mjpeg)
 cargo test --quiet --target "$target" \
     -p bevloc-calib -p bevloc-preprocess -p bevloc-map -p bevloc-capture -p bevloc-infer -p bevloc-runtime \
-    -- --skip int8 --skip steady_state_allocations --skip yuyv_and_mjpeg
+    -- "${skip[@]/#/--skip=}"
 
 echo "-- $frames end-to-end frames, aarch64 (qemu) against x86-64"
 cargo build --quiet --release -p bevloc-board
