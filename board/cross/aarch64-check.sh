@@ -39,5 +39,5 @@ trap 'rm -rf "$work"' EXIT
 sed -e "s#\.\./\.\./#$PWD/#" -e "s/^frames = .*/frames = $frames/" -e "s/^rate_hz = .*/rate_hz = 0.0/" \
     -e "s/^cpus = .*/cpus = []/" board/profiles/x86_64-dev.toml > "$work/p.toml"
 target/release/bevloc run --config "$work/p.toml" > "$work/x86_64.jsonl"
-qemu-aarch64-static -L /usr/aarch64-linux-gnu "target/$target/release/bevloc" run --config "$work/p.toml" > "$work/aarch64.jsonl"
+qemu-aarch64-static -cpu cortex-a76 -L /usr/aarch64-linux-gnu "target/$target/release/bevloc" run --config "$work/p.toml" > "$work/aarch64.jsonl"
 python3 board/cross/compare_poses.py "$work/x86_64.jsonl" "$work/aarch64.jsonl" --tol-m 1e-3 --tol-deg 0.01
