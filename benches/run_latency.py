@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Per-stage and end-to-end latency, p50 and p99, from `bevloc run` records (JSON lines on
-stdin or in a file): each localized set carries its stage times in `bevloc.latency`.
+stdin or in a file): each localized set (status ok or degraded) carries its stage times in
+`bevloc.latency`.
 
   taskset -c 0,1 target/release/bevloc run --config P.toml | python3 benches/run_latency.py [--skip 3]
 """
@@ -25,11 +26,13 @@ def main() -> int:
     ap.add_argument("--skip", type=int, default=3, help="warm-up sets left out")
     args = ap.parse_args()
     recs = [json.loads(l) for l in args.file if l.strip()]
-    lat = [r["bevloc"]["latency"] for r in recs if "latency" in r["bevloc"]][args.skip :]
+    # Unconstrained sets pass the initial pose through without inference: left out.
+    ran = [r for r in recs if r["bevloc"]["status"] in ("ok", "degraded")]
+    lat = [r["bevloc"]["latency"] for r in ran][args.skip :]
     if not lat:
         print("no localized set")
         return 1
-    print(f"{len(lat)} sets (after {args.skip} warm-up)\n")
+    print(f"{len(lat)} localized sets (after {args.skip} warm-up; {len(recs) - len(ran)} unconstrained or faults left out)\n")
     print("| stage | p50 ms | p99 ms |\n|---|---|---|")
     for k in STAGES:
         v = [l[k] for l in lat]
