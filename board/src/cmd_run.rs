@@ -4,6 +4,7 @@
 //! localizer and sends one record per set, faults included. SIGTERM and SIGINT stop it
 //! cleanly between sets, with the sink flushed and the last pose logged.
 
+use std::borrow::Cow;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -66,72 +67,52 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         if let Some(period) = period {
             pace(&mut next_at, period, &mut counts.overruns);
         }
-        match source.next_set(&mut set) {
-            Ok(true) => {}
-            Ok(false) => break,
-            Err(e) => {
-                // Reported, not dropped silently; the loop goes on with the next set.
-                let text = e.to_string();
-                log::error!("set {i}: {text}");
-                sink.send(&fault_record(
-                    &p.output,
-                    i,
-                    set.stamp_ns,
-                    Outcome::Error,
-                    None,
-                    &text,
-                ))?;
-                counts.faults += 1;
-                i += 1;
-                continue;
-            }
-        }
-        match poses.for_set(&set) {
-            Initial::Pose(initial) => match loc.step(&set, &from_xyyaw(initial)) {
-                Ok(est) => {
-                    sink.send(&pose_record(&p.output, i, initial, &est, &mut cov))?;
-                    last = Some([est.x, est.y, est.yaw]);
-                    counts.poses += 1;
-                }
+        // A set that is not localized still gets its record: (outcome, age, why).
+        let fault: Option<(Outcome, Option<f64>, Cow<'static, str>)> =
+            match source.next_set(&mut set) {
+                Ok(false) => break,
                 Err(e) => {
+                    // Reported, not dropped silently; the loop goes on with the next set.
                     let text = e.to_string();
                     log::error!("set {i}: {text}");
-                    sink.send(&fault_record(
-                        &p.output,
-                        i,
-                        set.stamp_ns,
-                        Outcome::Error,
-                        None,
-                        &text,
-                    ))?;
-                    counts.faults += 1;
+                    Some((Outcome::Error, None, text.into()))
                 }
-            },
-            Initial::Stale { age_ms } => {
-                log::warn!("set {i}: initial pose is {age_ms:.0} ms old: not localized");
-                let why = "initial pose older than initial_pose.max_age_ms";
-                sink.send(&fault_record(
-                    &p.output,
-                    i,
-                    set.stamp_ns,
-                    Outcome::StaleInitial,
-                    Some(age_ms),
-                    why,
-                ))?;
-                counts.faults += 1;
-            }
-            Initial::Missing => {
-                let why = "no initial pose for this set";
-                sink.send(&fault_record(
-                    &p.output,
-                    i,
-                    set.stamp_ns,
-                    Outcome::NoInitial,
-                    None,
-                    why,
-                ))?;
-                counts.faults += 1;
-            }
+                Ok(true) => match poses.for_set(&set) {
+                    Initial::Pose(initial) => match loc.step(&set, &from_xyyaw(initial)) {
+                        Ok(est) => {
+                            sink.send(&pose_record(&p.output, i, initial, &est, &mut cov))?;
+                            last = Some([est.x, est.y, est.yaw]);
+                            counts.poses += 1;
+                            None
+                        }
+                        Err(e) => {
+                            let text = e.to_string();
+                            log::error!("set {i}: {text}");
+                            Some((Outcome::Error, None, text.into()))
+                        }
+                    },
+                    Initial::Stale { age_ms } => {
+                        log::warn!("set {i}: initial pose is {age_ms:.0} ms old: not localized");
+                        let why = "initial pose older than initial_pose.max_age_ms";
+                        Some((Outcome::StaleInitial, Some(age_ms), why.into()))
+                    }
+                    Initial::Missing => Some((
+                        Outcome::NoInitial,
+                        None,
+                        "no initial pose for this set".into(),
+                    )),
+                },
+            };
+        if let Some((outcome, age_ms, why)) = fault {
+            sink.send(&fault_record(
+                &p.output,
+                i,
+                set.stamp_ns,
+                outcome,
+                age_ms,
+                &why,
+            ))?;
+            counts.faults += 1;
         }
         i += 1;
     }
