@@ -5,7 +5,7 @@
 
 use std::hint::black_box;
 
-use bevloc_benches::{Inputs, inputs, root};
+use bevloc_benches::{Inputs, bundle_dir, inputs};
 use bevloc_capture::Decoder;
 use bevloc_infer::{Bundle, Golden, HeadRunner, HeadTables, TValue, Tensor, TrunkRunner, Worker};
 use bevloc_preprocess::{PreprocessSpec, Resizer};
@@ -23,7 +23,7 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("step");
     g.sample_size(30);
     for variant in ["f32", "int8-qop"] {
-        let b = Bundle::open(&root().join("model/artifacts/edge").join(variant)).unwrap();
+        let b = Bundle::open(&bundle_dir(variant)).unwrap();
         for threads in [1, 2] {
             let opts = LocalizerOptions {
                 threads,
@@ -49,7 +49,7 @@ fn bench(c: &mut Criterion) {
         })
     });
     for variant in ["f32", "int8-qop"] {
-        let b = Bundle::open(&root().join("model/artifacts/edge").join(variant)).unwrap();
+        let b = Bundle::open(&bundle_dir(variant)).unwrap();
         let mut trunk = TrunkRunner::new(&b).unwrap();
         trunk.image_mut().unwrap().copy_from_slice(&out);
         g.bench_function(format!("trunk_one_camera/{variant}"), |bch| {

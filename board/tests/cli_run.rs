@@ -6,7 +6,7 @@ mod common;
 use std::io::{BufRead, BufReader};
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -29,6 +29,17 @@ fn dev_profile(dir: &Path, frames: usize, replace_tables: &[&str], extra: &str) 
     let path = dir.join("p.toml");
     std::fs::write(&path, body).unwrap();
     path
+}
+
+/// `bevloc run --config profile` in the background at log level `rust_log`, its stderr piped.
+fn spawn_run(profile: &Path, rust_log: &str) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_bevloc"))
+        .args(["run", "--config", s(profile)])
+        .env("RUST_LOG", rust_log)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
 }
 
 fn records(stdout: &str) -> Vec<serde_json::Value> {
@@ -148,13 +159,7 @@ fn udp_poses_in_and_out_and_a_stream_that_stops_goes_stale() {
         rx.local_addr().unwrap()
     );
     let profile = dev_profile(dir.path(), 60, &["initial_pose", "output"], &extra);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_bevloc"))
-        .args(["run", "--config", s(&profile)])
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_run(&profile, "warn");
     let mut buf = [0u8; 8192];
     let mut next = || -> serde_json::Value {
         let n = rx.recv(&mut buf).expect("a record within the timeout");
@@ -209,13 +214,7 @@ fn sigterm_stops_the_loop_cleanly_with_the_last_pose_logged() {
         out_file.display()
     );
     let profile = dev_profile(dir.path(), 200, &["output"], &extra);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_bevloc"))
-        .args(["run", "--config", s(&profile)])
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_run(&profile, "info");
     // Wait for the first record in the file.
     let deadline = Instant::now() + Duration::from_secs(120);
     while std::fs::read_to_string(&out_file).map_or(true, |t| t.lines().count() < 1) {
