@@ -128,9 +128,9 @@ pub struct Sigma {
 }
 
 impl Sigma {
-    /// From the shipped edge model's measured errors (`bevloc eval --map <Tokyo> --frames 200`,
-    /// model/artifacts/edge/f32: MAE 0.989 m longitudinal, 0.322 m lateral, 0.694 deg yaw),
-    /// as the sigma of a normal error with that MAE (sigma = MAE * sqrt(pi / 2)).
+    /// From the shipped edge model's measured errors (its evaluation on 1,000 Tokyo pairs,
+    /// model/artifacts/edge/f32/metrics.json: MAE 0.989 m longitudinal, 0.322 m lateral,
+    /// 0.694 deg yaw), as the sigma of a normal error with that MAE (sigma = MAE * sqrt(pi / 2)).
     pub fn refined_default() -> Sigma {
         let k = (std::f64::consts::PI / 2.0).sqrt();
         Sigma {
