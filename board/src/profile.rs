@@ -297,14 +297,22 @@ fn source(file: &Path, r: RawSource) -> anyhow::Result<SourceProfile> {
         table: "source",
         kind,
     };
+    // The keys each kind owns; a kind refuses the others' keys.
+    let sim = [
+        ("frames", r.frames.is_some()),
+        ("seed", r.seed.is_some()),
+        ("rate_hz", r.rate_hz.is_some()),
+    ];
+    let dir = ("dir", r.dir.is_some());
+    let v4l2 = [
+        ("cameras", r.cameras.is_some()),
+        ("tolerance_ms", r.tolerance_ms.is_some()),
+        ("timeout_ms", r.timeout_ms.is_some()),
+    ];
     Ok(match r.kind {
         SourceKind::Sim => {
-            k.refuse(&[
-                ("dir", r.dir.is_some()),
-                ("cameras", r.cameras.is_some()),
-                ("tolerance_ms", r.tolerance_ms.is_some()),
-                ("timeout_ms", r.timeout_ms.is_some()),
-            ])?;
+            k.refuse(&[dir])?;
+            k.refuse(&v4l2)?;
             SourceProfile::Sim {
                 frames: k.need("frames", r.frames)?,
                 seed: r.seed.unwrap_or(0),
@@ -312,25 +320,15 @@ fn source(file: &Path, r: RawSource) -> anyhow::Result<SourceProfile> {
             }
         }
         SourceKind::Replay => {
-            k.refuse(&[
-                ("frames", r.frames.is_some()),
-                ("seed", r.seed.is_some()),
-                ("rate_hz", r.rate_hz.is_some()),
-                ("cameras", r.cameras.is_some()),
-                ("tolerance_ms", r.tolerance_ms.is_some()),
-                ("timeout_ms", r.timeout_ms.is_some()),
-            ])?;
+            k.refuse(&sim)?;
+            k.refuse(&v4l2)?;
             SourceProfile::Replay {
                 dir: k.need("dir", r.dir)?,
             }
         }
         SourceKind::V4l2 => {
-            k.refuse(&[
-                ("frames", r.frames.is_some()),
-                ("seed", r.seed.is_some()),
-                ("rate_hz", r.rate_hz.is_some()),
-                ("dir", r.dir.is_some()),
-            ])?;
+            k.refuse(&sim)?;
+            k.refuse(&[dir])?;
             SourceProfile::V4l2 {
                 cameras: k.need("cameras", r.cameras)?,
                 tolerance_ms: r.tolerance_ms.unwrap_or_else(default_tolerance_ms),
