@@ -35,7 +35,8 @@
 //! Elements are ordered deterministically and written in that order until the slots run out:
 //! 1. tier 1 before tier 2. Tier 1: longitudinal cues, i.e. stop lines, crossings, poles, and
 //!    every element with a real run end in range (mapped dash ends). Tier 2: everything else;
-//! 2. then by the nearest distance from the vehicle origin to the element's runs;
+//! 2. then by the nearest distance from the vehicle origin to the element's runs, in whole
+//!    centimetres ([`DISTANCE_KEY_STEP_M`]);
 //! 3. then by element id, then by position in the local map.
 //!
 //! An element needing more than [`MAX_VECTORS`] vectors continues in the next free slot (same
@@ -60,6 +61,11 @@ pub const MAX_VECTOR_LENGTH_M: f32 = 1.0;
 /// A vertex closer than this to the chord that skips it is dropped before resampling.
 /// 5 cm is a third of a line's width and far below the BEV cell size.
 pub const BEND_TOLERANCE_M: f32 = 0.05;
+/// The distance of the sort key is compared in steps of this size (floor of distance / step):
+/// elements within a step of each other, typically two ways sharing the node nearest the
+/// vehicle, are ordered by id. An exact f32 distance would let a one-ulp change of the points
+/// (a re-framed local map, `LocalMap::reframe`) swap such a pair.
+pub const DISTANCE_KEY_STEP_M: f32 = 0.01;
 /// At most this many vertices are merged into one chord, which bounds the simplification cost.
 const MAX_MERGED_VERTICES: usize = 64;
 
@@ -222,7 +228,8 @@ pub struct EncodeStats {
 #[derive(Clone, Copy)]
 struct Key {
     tier: u8,
-    distance_m: f32,
+    /// floor(distance / [`DISTANCE_KEY_STEP_M`]), saturating.
+    distance_steps: i64,
     id: i64,
     index: u32,
 }
@@ -261,7 +268,7 @@ pub fn encode(local: &LocalMap, range: &BevRange, out: &mut MapTensor) -> Encode
         // A LocalMap never holds more than MAX_QUERY_ELEMENTS elements.
         let _ = keys.push(Key {
             tier: if cue { 0 } else { 1 },
-            distance_m,
+            distance_steps: (distance_m / DISTANCE_KEY_STEP_M).floor() as i64,
             id: e.id,
             index: index as u32,
         });
@@ -269,7 +276,7 @@ pub fn encode(local: &LocalMap, range: &BevRange, out: &mut MapTensor) -> Encode
     keys.sort_unstable_by(|a, b| {
         a.tier
             .cmp(&b.tier)
-            .then(a.distance_m.total_cmp(&b.distance_m))
+            .then(a.distance_steps.cmp(&b.distance_steps))
             .then(a.id.cmp(&b.id))
             .then(a.index.cmp(&b.index))
     });

@@ -38,6 +38,6 @@ pub use stats::{MapStats, map_stats};
 pub use compiled::{CompileError, CompiledElement, CompiledMap, Extent};
 pub use encode::{ATTRS, EncodeStats, MAX_ELEMENTS, MAX_VECTORS, MapTensor, MapTensorFlat, encode};
 pub use query::{
-    BevRange, LocalElement, LocalMap, LocalRun, MAX_QUERY_ELEMENTS, MAX_QUERY_POINTS,
-    MAX_QUERY_RUNS, QueryError, QueryStats, RunSpec,
+    BevRange, LocalElement, LocalMap, LocalRun, MARGIN_PAD_M, MAX_QUERY_ELEMENTS, MAX_QUERY_POINTS,
+    MAX_QUERY_RUNS, QueryError, QueryStats, RaggedError, RaggedLocalMap, RunSpec, margin_range,
 };

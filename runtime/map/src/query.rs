@@ -27,6 +27,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::compiled::CompiledMap;
 use crate::element::{DashPhase, ElementClass, Shape};
+#[cfg(doc)]
+use crate::query::reframe::margin_range;
 
 // ---- Capacities -----------------------------------------------------------------------------
 //
@@ -405,12 +407,14 @@ fn clip_segment(a: [f64; 2], b: [f64; 2], r: &BevRange) -> Option<(f64, f64)> {
 }
 
 /// Clips the chain of vertices `vertex(0) .. vertex(n - 1)` (segments between consecutive
-/// ones). `real_ends` says whether vertex 0 and vertex `n - 1` are physical ends.
+/// ones). `start_is_real` / `end_is_real` say whether vertex 0 / vertex `n - 1` are physical
+/// ends (a world part has both or neither; a re-framed run keeps each of its own flags).
 fn clip_chain(
     w: &mut RunWriter<'_>,
     n: usize,
     vertex: impl Fn(usize) -> [f64; 2],
-    real_ends: bool,
+    start_is_real: bool,
+    end_is_real: bool,
     r: &BevRange,
 ) {
     if n == 0 {
@@ -434,7 +438,7 @@ fn clip_chain(
                         w.end(false, 2);
                     }
                     let start = if t0 == 0.0 { a } else { at(t0) };
-                    w.begin(start, real_ends && i == 0 && t0 == 0.0);
+                    w.begin(start, start_is_real && i == 0 && t0 == 0.0);
                 }
                 w.push(if t1 == 1.0 { b } else { at(t1) });
                 open = t1 == 1.0;
@@ -446,7 +450,163 @@ fn clip_chain(
         a = b;
     }
     if open {
-        w.end(real_ends, 2);
+        w.end(end_is_real, 2);
+    }
+}
+
+/// How one piece of an element (a world part, or a run of a local map being re-framed) is
+/// clipped. The one rule set of [`CompiledMap::query`] and [`LocalMap::reframe`].
+#[derive(Debug, Clone, Copy)]
+enum Piece {
+    /// Each vertex is a one-point run if it lies inside the box (a pole, or a degenerate part).
+    Points {
+        start_is_real: bool,
+        end_is_real: bool,
+    },
+    /// A closed ring of `n > 2` vertices (the last not repeated), walked from its first vertex
+    /// outside the box; its runs have no real ends.
+    Ring,
+    /// An open chain with these end flags.
+    Chain {
+        start_is_real: bool,
+        end_is_real: bool,
+    },
+}
+
+/// Clips the `n` vertices of one piece (`vertex(i)`, vehicle frame, f64) into `w`.
+fn clip_piece(
+    w: &mut RunWriter<'_>,
+    piece: Piece,
+    n: usize,
+    vertex: impl Fn(usize) -> [f64; 2],
+    r: &BevRange,
+) {
+    match piece {
+        Piece::Points {
+            start_is_real,
+            end_is_real,
+        } => {
+            for i in 0..n {
+                let v = vertex(i);
+                if r.contains(v[0], v[1]) {
+                    w.begin(v, start_is_real);
+                    w.end(end_is_real, 1);
+                }
+            }
+        }
+        Piece::Ring => {
+            let k = (0..n)
+                .find(|&k| {
+                    let v = vertex(k);
+                    !r.contains(v[0], v[1])
+                })
+                .unwrap_or(0);
+            clip_chain(w, n + 1, |m| vertex((k + m) % n), false, false, r);
+        }
+        Piece::Chain {
+            start_is_real,
+            end_is_real,
+        } => clip_chain(w, n, vertex, start_is_real, end_is_real, r),
+    }
+}
+
+/// The rigid transform `p -> rot * p + t` of `iso`, in f64, written out so that the query, the
+/// re-frame and the Python mirror (`model/bevloc_model/map_encode.py`) do the same arithmetic.
+fn transform_fn(iso: &Isometry2<f64>) -> impl Fn([f64; 2]) -> [f64; 2] + Copy + use<> {
+    let (c, s) = (iso.rotation.re, iso.rotation.im);
+    let t = iso.translation.vector;
+    let (tx, ty) = (t.x, t.y);
+    move |p: [f64; 2]| [c * p[0] - s * p[1] + tx, s * p[0] + c * p[1] + ty]
+}
+
+/// What a query does with a polygon that reaches into the range.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Polygons {
+    /// Clipped to the box like any line ([`CompiledMap::query`]).
+    Clipped,
+    /// Stored whole as one closed run ([`CompiledMap::query_margin`]).
+    Whole,
+}
+
+/// Pose checks shared by the query and the re-frame.
+fn check_pose_and_range(iso: &Isometry2<f64>, range: &BevRange) -> Result<(), QueryError> {
+    let t = iso.translation.vector;
+    let rot = iso.rotation;
+    if !(t.x.is_finite() && t.y.is_finite() && rot.re.is_finite() && rot.im.is_finite()) {
+        return Err(QueryError::NonFinitePose {
+            x: t.x,
+            y: t.y,
+            yaw_rad: rot.im.atan2(rot.re),
+        });
+    }
+    if !range.is_valid() {
+        return Err(QueryError::InvalidRange {
+            x_min_m: range.x_min_m,
+            x_max_m: range.x_max_m,
+            y_min_m: range.y_min_m,
+            y_max_m: range.y_max_m,
+        });
+    }
+    Ok(())
+}
+
+/// The output pools of a clip: elements are appended whole or not at all.
+struct ElementSink<'a> {
+    elements: &'a mut HVec<LocalElement, MAX_QUERY_ELEMENTS>,
+    runs: &'a mut HVec<LocalRun, MAX_QUERY_RUNS>,
+    points: &'a mut HVec<[f32; 2], MAX_QUERY_POINTS>,
+    truncated: &'a mut bool,
+    stats: &'a mut QueryStats,
+}
+
+impl ElementSink<'_> {
+    /// Clips one element: `pieces` calls [`clip_piece`] for each of its pieces, in order. An
+    /// element with no run in range is skipped; one that does not fit is dropped whole.
+    fn element(
+        &mut self,
+        id: i64,
+        class: ElementClass,
+        shape: Shape,
+        dash: DashPhase,
+        pieces: impl FnOnce(&mut RunWriter<'_>),
+    ) {
+        let (saved_runs, saved_points) = (self.runs.len(), self.points.len());
+        let mut w = RunWriter {
+            runs: &mut *self.runs,
+            points: &mut *self.points,
+            open: None,
+            overflow: false,
+        };
+        pieces(&mut w);
+        let overflow = w.overflow;
+        let run_count = self.runs.len() - saved_runs;
+        if run_count == 0 && !overflow {
+            return;
+        }
+        self.stats.elements_in_range += 1;
+        let element = LocalElement {
+            id,
+            class,
+            shape,
+            dash,
+            first_run: saved_runs as u32,
+            run_count: run_count as u32,
+        };
+        if overflow || self.elements.push(element).is_err() {
+            self.runs.truncate(saved_runs);
+            self.points.truncate(saved_points);
+            self.stats.elements_dropped += 1;
+            *self.truncated = true;
+        }
+    }
+
+    /// Final counts into the stats.
+    fn finish(self) {
+        *self.truncated |= self.stats.candidates_truncated;
+        self.stats.elements = self.elements.len() as u32;
+        self.stats.runs = self.runs.len() as u32;
+        self.stats.points = self.points.len() as u32;
+        self.stats.truncated = *self.truncated;
     }
 }
 
@@ -460,30 +620,41 @@ impl CompiledMap {
         range: &BevRange,
         out: &mut LocalMap,
     ) -> Result<QueryStats, QueryError> {
+        self.query_with(world_from_vehicle, range, out, Polygons::Clipped)
+    }
+
+    /// A training sample's margin map: [`CompiledMap::query`] at the true pose with a margin
+    /// range ([`margin_range`]), except that a polygon with anything in range is stored whole,
+    /// as one closed run (last point = first), instead of clipped. [`LocalMap::reframe`] then
+    /// walks each ring from its first vertex outside the re-framed box exactly as the query at
+    /// that pose would; from clipped pieces it could not tell where the ring starts, and the
+    /// runs of a polygon crossing both boxes' edges would come out in another (rotated) order.
+    /// The result is for re-framing, not for [`crate::encode`]: its rings reach outside `range`.
+    pub fn query_margin(
+        &self,
+        world_from_true: &Isometry2<f64>,
+        range: &BevRange,
+        out: &mut LocalMap,
+    ) -> Result<QueryStats, QueryError> {
+        self.query_with(world_from_true, range, out, Polygons::Whole)
+    }
+
+    fn query_with(
+        &self,
+        world_from_vehicle: &Isometry2<f64>,
+        range: &BevRange,
+        out: &mut LocalMap,
+        polygons: Polygons,
+    ) -> Result<QueryStats, QueryError> {
         out.clear();
+        check_pose_and_range(world_from_vehicle, range)?;
         let t = world_from_vehicle.translation.vector;
-        let rot = world_from_vehicle.rotation;
-        if !(t.x.is_finite() && t.y.is_finite() && rot.re.is_finite() && rot.im.is_finite()) {
-            return Err(QueryError::NonFinitePose {
-                x: t.x,
-                y: t.y,
-                yaw_rad: rot.im.atan2(rot.re),
-            });
-        }
-        if !range.is_valid() {
-            return Err(QueryError::InvalidRange {
-                x_min_m: range.x_min_m,
-                x_max_m: range.x_max_m,
-                y_min_m: range.y_min_m,
-                y_max_m: range.y_max_m,
-            });
-        }
         if self.extent.distance_outside_m(t.x, t.y) > OFF_MAP_MARGIN_M {
             return Err(QueryError::OffMap { x: t.x, y: t.y });
         }
         let mut stats = QueryStats::default();
         self.collect_candidates(world_from_vehicle, range, &mut out.candidates, &mut stats);
-        self.clip_candidates(world_from_vehicle, range, out, &mut stats);
+        self.clip_candidates(world_from_vehicle, range, out, &mut stats, polygons);
         Ok(stats)
     }
 
@@ -534,14 +705,9 @@ impl CompiledMap {
         range: &BevRange,
         out: &mut LocalMap,
         stats: &mut QueryStats,
+        polygons: Polygons,
     ) {
-        let vehicle_from_world = world_from_vehicle.inverse();
-        let (c, s) = (
-            vehicle_from_world.rotation.re,
-            vehicle_from_world.rotation.im,
-        );
-        let tv = vehicle_from_world.translation.vector;
-        let to_vehicle = |p: [f64; 2]| [c * p[0] - s * p[1] + tv.x, s * p[0] + c * p[1] + tv.y];
+        let to_vehicle = transform_fn(&world_from_vehicle.inverse());
         let LocalMap {
             elements,
             runs,
@@ -553,6 +719,13 @@ impl CompiledMap {
             self.parts
                 .get(part as usize)
                 .map_or(u32::MAX, |p| p.element)
+        };
+        let mut sink = ElementSink {
+            elements,
+            runs,
+            points,
+            truncated,
+            stats,
         };
 
         let mut i = 0;
@@ -567,72 +740,44 @@ impl CompiledMap {
             let Some(el) = self.elements.get(element_index as usize) else {
                 continue;
             };
-            let (saved_runs, saved_points) = (runs.len(), points.len());
-            let mut w = RunWriter {
-                runs: &mut *runs,
-                points: &mut *points,
-                open: None,
-                overflow: false,
-            };
-            for &part_index in group {
-                let Some(part) = self.parts.get(part_index as usize) else {
-                    continue;
-                };
-                let pts = self.part_points(part);
-                let n = pts.len();
-                if el.shape == Shape::Point || n == 1 {
-                    for &p in pts {
-                        let v = to_vehicle(p);
-                        if range.contains(v[0], v[1]) {
-                            let real = el.shape == Shape::Point || el.ends_are_real;
-                            w.begin(v, real);
-                            w.end(real, 1);
+            sink.element(el.id, el.class, el.shape, el.dash, |w| {
+                for &part_index in group {
+                    let Some(part) = self.parts.get(part_index as usize) else {
+                        continue;
+                    };
+                    let pts = self.part_points(part);
+                    let n = pts.len();
+                    let piece = if el.shape == Shape::Point || n == 1 {
+                        let real = el.shape == Shape::Point || el.ends_are_real;
+                        Piece::Points {
+                            start_is_real: real,
+                            end_is_real: real,
                         }
+                    } else if el.shape == Shape::Polygon && n > 2 {
+                        Piece::Ring
+                    } else {
+                        Piece::Chain {
+                            start_is_real: el.ends_are_real,
+                            end_is_real: el.ends_are_real,
+                        }
+                    };
+                    let vertex = |m: usize| to_vehicle(pts[m]);
+                    let saved = (w.runs.len(), w.points.len());
+                    clip_piece(w, piece, n, vertex, range);
+                    if matches!(piece, Piece::Ring)
+                        && polygons == Polygons::Whole
+                        && w.runs.len() > saved.0
+                    {
+                        w.runs.truncate(saved.0);
+                        w.points.truncate(saved.1);
+                        w.begin(vertex(0), false);
+                        (1..=n).for_each(|m| w.push(vertex(m % n)));
+                        w.end(false, 2);
                     }
-                } else if el.shape == Shape::Polygon && n > 2 {
-                    let k = (0..n)
-                        .find(|&k| {
-                            let v = to_vehicle(pts[k]);
-                            !range.contains(v[0], v[1])
-                        })
-                        .unwrap_or(0);
-                    clip_chain(
-                        &mut w,
-                        n + 1,
-                        |m| to_vehicle(pts[(k + m) % n]),
-                        false,
-                        range,
-                    );
-                } else {
-                    clip_chain(&mut w, n, |m| to_vehicle(pts[m]), el.ends_are_real, range);
                 }
-            }
-            let overflow = w.overflow;
-            let run_count = runs.len() - saved_runs;
-            if run_count == 0 && !overflow {
-                continue;
-            }
-            stats.elements_in_range += 1;
-            let element = LocalElement {
-                id: el.id,
-                class: el.class,
-                shape: el.shape,
-                dash: el.dash,
-                first_run: saved_runs as u32,
-                run_count: run_count as u32,
-            };
-            if overflow || elements.push(element).is_err() {
-                runs.truncate(saved_runs);
-                points.truncate(saved_points);
-                stats.elements_dropped += 1;
-                *truncated = true;
-            }
+            });
         }
-        *truncated |= stats.candidates_truncated;
-        stats.elements = elements.len() as u32;
-        stats.runs = runs.len() as u32;
-        stats.points = points.len() as u32;
-        stats.truncated = *truncated;
+        sink.finish();
     }
 }
 
@@ -648,6 +793,11 @@ fn sort_dedup<const N: usize>(v: &mut HVec<u32, N>) {
     }
     v.truncate(kept);
 }
+
+mod ragged;
+mod reframe;
+pub use ragged::{RaggedError, RaggedLocalMap};
+pub use reframe::{MARGIN_PAD_M, margin_range};
 
 #[cfg(test)]
 mod tests;

@@ -400,7 +400,13 @@ fn grid_query_matches_brute_force() {
         slow.candidates
             .extend((0..c.part_count() as u32).take(MAX_CANDIDATE_PARTS));
         let mut slow_stats = QueryStats::default();
-        c.clip_candidates(&p, &BevRange::PAPER, &mut slow, &mut slow_stats);
+        c.clip_candidates(
+            &p,
+            &BevRange::PAPER,
+            &mut slow,
+            &mut slow_stats,
+            Polygons::Clipped,
+        );
         assert_eq!(*fast, *slow, "pose {p:?}");
         assert_eq!(stats.elements, slow_stats.elements);
         assert!(stats.candidate_parts as usize <= c.part_count());
@@ -444,4 +450,124 @@ fn query_is_deterministic_and_reuses_the_output() {
     c.query(&pose(1.0, 0.5, 0.3), &BevRange::PAPER, &mut out)
         .unwrap();
     assert_eq!(out, first);
+}
+
+#[test]
+fn ragged_round_trip_and_bad_arrays() {
+    let c = compile(vec![
+        real(element(
+            1,
+            ElementClass::Divider,
+            Shape::Polyline,
+            &[&[[0.0, 3.0], [3.0, 3.0]], &[[9.0, 3.0], [12.0, 3.0]]],
+        )),
+        element(2, ElementClass::Pole, Shape::Point, &[&[[5.0, 8.0]]]),
+    ]);
+    let (local, _) = query(&c, 0.0, 0.0, 0.0);
+    let r = local.to_ragged();
+    assert_eq!(r.elements, vec![[1, 1, 1, 0, 0, 2], [2, 4, 0, 0, 2, 1]]);
+    assert_eq!(r.runs, vec![[0, 2, 1, 1], [2, 2, 1, 1], [4, 1, 1, 1]]);
+    assert_eq!(*LocalMap::from_ragged(&r).unwrap(), *local);
+
+    let mut bad = r.clone();
+    bad.elements[1][1] = 5;
+    let e = LocalMap::from_ragged(&bad).unwrap_err();
+    assert!(e.to_string().contains("elements[1].class = 5"), "{e}");
+    let mut bad = r.clone();
+    bad.runs[1][3] = 2;
+    let e = LocalMap::from_ragged(&bad).unwrap_err();
+    assert!(e.to_string().contains("runs[1].end_is_real = 2"), "{e}");
+    let mut bad = r.clone();
+    bad.runs[2][0] = 5;
+    assert!(matches!(
+        LocalMap::from_ragged(&bad),
+        Err(RaggedError::OutOfBounds {
+            array: "runs",
+            row: 2,
+            ..
+        })
+    ));
+    let mut bad = r.clone();
+    bad.elements[0][5] = -1;
+    assert!(LocalMap::from_ragged(&bad).is_err());
+    let mut bad = r;
+    bad.points[0][0] = f32::NAN;
+    assert!(matches!(
+        LocalMap::from_ragged(&bad),
+        Err(RaggedError::NonFinitePoint { row: 0, .. })
+    ));
+}
+
+#[test]
+fn reframe_moves_clips_and_keeps_only_surviving_flags() {
+    let c = compile(vec![
+        real(element(
+            1,
+            ElementClass::StopLine,
+            Shape::Polyline,
+            &[&[[20.0, 0.0], [40.0, 0.0]]],
+        )),
+        element(2, ElementClass::Pole, Shape::Point, &[&[[-29.0, 0.0]]]),
+    ]);
+    let margin = margin_range(&BevRange::PAPER, 2.0, 1.0, 2f64.to_radians());
+    let mut stored = LocalMap::new_boxed();
+    c.query(&pose(0.0, 0.0, 0.0), &margin, &mut stored).unwrap();
+    // Stored: the stop line from 20 m to the margin edge (cut, not real), the pole.
+    assert_eq!(run_points(&stored, 0)[0].1, true);
+    assert_eq!(run_points(&stored, 0)[0].2, false);
+    // The initial pose 1.5 m ahead: the line starts 18.5 m ahead and is cut at 30 m; the
+    // pole at -30.5 m leaves the box.
+    let delta_init = pose(1.5, 0.0, 0.0);
+    let mut out = LocalMap::new_boxed();
+    let stats = stored
+        .reframe(&delta_init.inverse(), &BevRange::PAPER, &mut out)
+        .unwrap();
+    assert_eq!((stats.elements, stats.runs, stats.points), (1, 1, 2));
+    assert_eq!(
+        run_points(&out, 0),
+        vec![(vec![[18.5, 0.0], [30.0, 0.0]], true, false)]
+    );
+    let bad = Isometry2::new(Vector2::new(f64::NAN, 0.0), 0.0);
+    assert!(matches!(
+        stored.reframe(&bad, &BevRange::PAPER, &mut out),
+        Err(QueryError::NonFinitePose { .. })
+    ));
+}
+
+#[test]
+fn margin_query_stores_polygons_whole() {
+    let ring: &[[f64; 2]] = &[[20.0, -5.0], [40.0, -5.0], [40.0, 5.0], [20.0, 5.0]];
+    let c = compile(vec![element(
+        4,
+        ElementClass::Crossing,
+        Shape::Polygon,
+        &[ring],
+    )]);
+    let mut m = LocalMap::new_boxed();
+    c.query_margin(&pose(0.0, 0.0, 0.0), &BevRange::PAPER, &mut m)
+        .unwrap();
+    assert_eq!(
+        run_points(&m, 0),
+        vec![(
+            vec![
+                [20.0, -5.0],
+                [40.0, -5.0],
+                [40.0, 5.0],
+                [20.0, 5.0],
+                [20.0, -5.0]
+            ],
+            false,
+            false
+        )]
+    );
+    // Re-framed at the same pose it is the query's clipped ring.
+    let mut out = LocalMap::new_boxed();
+    m.reframe(&Isometry2::identity(), &BevRange::PAPER, &mut out)
+        .unwrap();
+    let (direct, _) = query(&c, 0.0, 0.0, 0.0);
+    assert_eq!(*out, *direct);
+    // Out of range it is left out.
+    c.query_margin(&pose(-20.0, 0.0, 0.0), &BevRange::PAPER, &mut m)
+        .unwrap();
+    assert!(m.is_empty());
 }
