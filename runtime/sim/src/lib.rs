@@ -17,6 +17,9 @@ pub mod trajectory;
 // The ceiling the data allows: brute-force localization on the renderer's ground truth.
 pub mod oracle;
 
+// Which places make up the training, validation and test splits.
+pub mod places;
+
 // Re-exports of the rendering side:
 pub use look::{Look, MAX_JITTER_ROTATION_RAD, MAX_JITTER_TRANSLATION_M, REFERENCE_FOCAL_PX};
 pub use render::{CameraImage, MAX_SUPERSAMPLE, RenderError, RenderOptions, Renderer};

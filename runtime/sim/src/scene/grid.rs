@@ -20,6 +20,13 @@ impl GridSpec {
     /// A grid covering `[min, max]` plus `margin_m`, with cells of about `cell_m` (larger if the
     /// area would need more than [`MAX_CELLS`]).
     pub fn covering(min: [f32; 2], max: [f32; 2], margin_m: f32, cell_m: f32) -> GridSpec {
+        // Callers skip non-finite items, but a grid must never be sized from infinity.
+        let finite = min.iter().chain(&max).all(|v| v.is_finite());
+        let (min, max) = if finite {
+            (min, max)
+        } else {
+            ([0.0; 2], [1.0; 2])
+        };
         let (x0, y0) = (min[0] - margin_m, min[1] - margin_m);
         let (w, h) = (
             (max[0] - min[0] + 2.0 * margin_m).max(1.0),

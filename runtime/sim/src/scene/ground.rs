@@ -5,6 +5,11 @@
 
 use super::GroundClass;
 
+/// How far a triangle's vertices, recovered from its edge lines in f32, may move from the given
+/// ones before the triangle counts as a degenerate sliver, metres. Long thin road triangles of a
+/// large map move by millimetres; a sliver's vertices fly off by metres or to infinity.
+const SLIVER_TOLERANCE_M: f32 = 0.25;
+
 /// A 2-D point or vector in the scene frame.
 pub(crate) type V2 = [f32; 2];
 
@@ -119,13 +124,23 @@ impl GroundItem {
             g[3 * i + 1] = n[1];
             g[3 * i + 2] = n[0] * a[0] + n[1] * a[1];
         }
-        Some(GroundItem {
+        let item = GroundItem {
             kind,
             class,
             flags: 0,
             index,
             g,
-        })
+        };
+        // A sliver (two nearly parallel edges) passes the area test, yet its vertices,
+        // recovered from the edge lines in f32, can land far away or at infinity, and its
+        // bounds would then span the whole grid. It covers no pixel: drop it.
+        let recovered = item.triangle_vertices();
+        let faithful = recovered.iter().zip(&t).all(|(r, v)| {
+            r.iter().all(|c| c.is_finite())
+                && (r[0] - v[0]).abs() <= SLIVER_TOLERANCE_M
+                && (r[1] - v[1]).abs() <= SLIVER_TOLERANCE_M
+        });
+        faithful.then_some(item)
     }
 
     /// Axis-aligned bounds `[min, max]` of what the item covers.
@@ -321,6 +336,21 @@ pub(crate) fn cross(a: V2, b: V2) -> f32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_sliver_triangle_is_dropped_and_a_thin_one_kept() {
+        // Found on a procedural town: a lanelet polygon's ear with two nearly parallel edges
+        // passed the area test, and its recovered vertices sized the scene grid from infinity.
+        let sliver = [[100.0, 100.0], [400.0, 100.0001], [700.0, 100.0003]];
+        assert!(
+            GroundItem::triangle(ItemKind::RoadTriangle, GroundClass::Road, 0, sliver).is_none()
+        );
+        // A 100 m x 3.5 m road triangle far from the origin survives, its bounds exact.
+        let thin = [[3000.0, 2000.0], [3100.0, 2000.0], [3100.0, 2003.5]];
+        let t = GroundItem::triangle(ItemKind::RoadTriangle, GroundClass::Road, 0, thin).unwrap();
+        let (lo, hi) = t.bounds();
+        assert!((lo[0] - 3000.0).abs() < 0.01 && (hi[1] - 2003.5).abs() < 0.01);
+    }
 
     fn seg(flags: u8) -> GroundItem {
         GroundItem::segment(
