@@ -44,6 +44,9 @@ pub enum Command {
     /// Where a model bundle spends its time: tract's time per operator for the trunk (one
     /// camera) and the head, on the bundle's golden sample, as a markdown table per graph.
     Profile(ProfileArgs),
+    /// Write a procedural town as a Lanelet2 map (.osm) and print its summary, or check a
+    /// range of seeds (each generated and loaded back; all must be valid and distinct).
+    Town(TownArgs),
 }
 
 /// The model bundle folders shipped in the source tree.
@@ -212,4 +215,25 @@ pub struct DatasetArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+}
+
+/// `bevloc town`.
+#[derive(Debug, Args)]
+pub struct TownArgs {
+    /// Seed of the town.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output .osm file (required unless --check-seeds).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// Print the summary as one line of JSON (default: one line of text).
+    #[arg(long)]
+    pub json: bool,
+    /// Check the seeds A..B (B excluded): generate each, load it through the map loader, and
+    /// require every one valid and all texts distinct.
+    #[arg(long, value_name = "A..B")]
+    pub check_seeds: Option<String>,
+    /// Rough side of the junction grid, metres (100..=1000).
+    #[arg(long, default_value_t = 300.0)]
+    pub size: f64,
 }

@@ -13,6 +13,7 @@ mod cmd_map;
 mod cmd_profile;
 mod cmd_render;
 mod cmd_run;
+mod cmd_town;
 mod inputs;
 mod overlay;
 mod pose_in;
@@ -80,5 +81,6 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => cmd_eval::run(&args),
         Command::Run(args) => cmd_run::run(&args),
         Command::Profile(args) => cmd_profile::run(&args),
+        Command::Town(args) => cmd_town::run(&args),
     }
 }

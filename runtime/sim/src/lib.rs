@@ -14,6 +14,9 @@ pub mod scene;
 pub mod dataset;
 pub mod trajectory;
 
+// Procedural Lanelet2 towns.
+pub mod town;
+
 // The ceiling the data allows: brute-force localization on the renderer's ground truth.
 pub mod oracle;
 
@@ -33,4 +36,7 @@ pub use dataset::{
 pub use trajectory::{
     Perturbation, PerturbedPose, RouteSpec, SamplePose, Split, TrajectoryConfig, TrajectoryError,
     TrajectorySampler,
+};
+pub use town::{
+    SeedCheck, Town, TownError, TownOptions, TownSummary, check_seeds, generate_town, write_town,
 };
