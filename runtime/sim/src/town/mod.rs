@@ -116,7 +116,8 @@ pub struct TownSummary {
     pub solid_lines: usize,
     pub double_lines: usize,
     pub yellow_lines: usize,
-    /// Lane bounds without paint (`virtual`: aprons, worn stretches, junctions, sparse roads).
+    /// Road-section lane bounds without paint (`virtual`: aprons, worn stretches, missing
+    /// dividers); the junction lanelets' virtual bounds are not counted.
     pub virtual_lines: usize,
     pub boundaries: usize,
     pub worn_stretches: usize,
