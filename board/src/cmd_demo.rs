@@ -6,7 +6,7 @@ use bevloc_runtime::{SimOptions, SimPath, SimSource, Status, error_in_vehicle, f
 use bevloc_sim::Perturbation;
 
 use crate::cli::{DEFAULT_MAP, DEFAULT_MODEL, DemoArgs};
-use crate::inputs::{load_map, load_rig};
+use crate::inputs::{load_rig, load_sim_world};
 use crate::overlay::draw_map;
 use crate::session::{axes, localizer, mae, open_bundle, quantile, tree_path};
 
@@ -19,7 +19,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         .model
         .clone()
         .unwrap_or_else(|| tree_path(DEFAULT_MODEL));
-    let map = load_map(&map_path)?;
+    let map = load_sim_world(&map_path)?;
     let (rig, _) = load_rig(args.rig.rig.as_deref())?;
     let bundle = open_bundle(&model_dir)?;
     let mut source = SimSource::new(

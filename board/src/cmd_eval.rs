@@ -9,7 +9,7 @@ use bevloc_sim::Perturbation;
 use serde_json::json;
 
 use crate::cli::{EvalArgs, SHIPPED_MODELS};
-use crate::inputs::{load_map, load_rig};
+use crate::inputs::{load_rig, load_sim_world};
 use crate::session::{axes, localizer, mae, open_bundle, quantile, tree_path};
 
 /// Per model: errors (lon m, lat m, yaw rad) and step latency.
@@ -31,7 +31,7 @@ fn summary(errs: &[[f64; 3]]) -> (serde_json::Value, serde_json::Value) {
 }
 
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
-    let map = load_map(&args.map.map)?;
+    let map = load_sim_world(&args.map.map)?;
     let (rig, _) = load_rig(args.rig.rig.as_deref())?;
     let dirs: Vec<PathBuf> = if args.model.is_empty() {
         SHIPPED_MODELS.iter().map(|m| tree_path(m)).collect()

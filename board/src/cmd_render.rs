@@ -15,14 +15,15 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::cli::RenderArgs;
-use crate::inputs::{BadInput, PoseArg, load_map, load_rig, parse_pose};
+use crate::inputs::{BadInput, PoseArg, load_rig, load_sim_world, parse_pose};
 use crate::topdown::{TOPDOWN_M_PER_PX, draw_topdown};
 
 /// Renders the rig (nominal extrinsics, the look of `--seed`) and the top-down view, then
 /// prints one JSON object naming the pose (yaw in degrees) and the files written.
 pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     let pose_arg = parse_pose(&args.pose)?;
-    let map = load_map(&args.map.map)?;
+    // The simulated world: the top-down view shows the dashes the cameras see.
+    let map = load_sim_world(&args.map.map)?;
     let (rig, _) = load_rig(args.rig.rig.as_deref())?;
 
     let (world_from_vehicle, lanelet_id) = match pose_arg {

@@ -19,7 +19,7 @@ use bevloc_runtime::{SimOptions, SimPath, SimSource, from_xyyaw};
 use bevloc_sim::Perturbation;
 
 use crate::cli::RunArgs;
-use crate::inputs::{BadInput, load_map, load_rig};
+use crate::inputs::{BadInput, load_map, load_rig, load_sim_world};
 use crate::pose_in::{Initial, InitialPoses};
 use crate::pose_out::{Outcome, Sink, fault_record, pose_record};
 use crate::profile::{Profile, SourceProfile, load_profile};
@@ -37,7 +37,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&stop)).context("cannot handle signals")?;
     }
-    let map = load_map(&p.map)?;
+    // A simulated source renders the simulated world: the localizer gets that map too.
+    let map = match p.source {
+        SourceProfile::Sim { .. } => load_sim_world(&p.map)?,
+        _ => load_map(&p.map)?,
+    };
     let (rig, _) = load_rig(Some(&p.rig))?;
     let bundle = open_bundle(&p.model)?;
     let mut source = open_source(&p, &map, &rig)?;

@@ -12,7 +12,7 @@ use bevloc_capture::{CaptureError, FrameSet, FrameSource, PixelFormat, StreamSpe
 use bevloc_map::HdMap;
 use bevloc_sim::{
     Look, Perturbation, RenderOptions, Renderer, RouteSpec, SamplePose, TrajectoryConfig,
-    TrajectorySampler,
+    TrajectorySampler, sim_world,
 };
 use nalgebra::Isometry2;
 use rand::SeedableRng;
@@ -67,7 +67,9 @@ pub struct SimSource {
 
 impl SimSource {
     /// Draws every pose and perturbation up front from `options.seed` (so the same seed gives
-    /// the same poses and perturbations whatever is rendered), and builds the scene.
+    /// the same poses and perturbations whatever is rendered), and builds the scene of
+    /// `bevloc_sim::sim_world(map)`: the map a localizer fed from this source must be given
+    /// (it holds the dashes the cameras see).
     pub fn new(map: &HdMap, rig: &Rig, options: SimOptions) -> Result<SimSource, SimError> {
         let sampler = TrajectorySampler::new(map, TrajectoryConfig::default())?;
         let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
@@ -88,7 +90,8 @@ impl SimSource {
                 pose_xyyaw(&(p.world_from_vehicle_true * d))
             })
             .collect();
-        let mut renderer = Renderer::new(map);
+        // The simulated world (`bevloc_sim::sim_world`): give the localizer the same map.
+        let mut renderer = Renderer::new(&sim_world(map));
         // Ignoring the error is not possible here: supersample 1 is always valid.
         renderer
             .set_options(RenderOptions { supersample: 1 })

@@ -19,12 +19,15 @@ pub fn bundle(variant: &str) -> Bundle {
     Bundle::open(&root().join("model/artifacts/edge").join(variant)).unwrap()
 }
 
+/// The Tokyo map's simulated world: what [`SimSource`] renders, so the localizer's map too.
 pub fn map() -> HdMap {
-    bevloc_map::load_map(
-        &root().join("runtime/map/maps/tokyo_tier4/lanelet2_map.osm"),
-        &bevloc_map::LoadOptions::default(),
+    bevloc_sim::sim_world(
+        &bevloc_map::load_map(
+            &root().join("runtime/map/maps/tokyo_tier4/lanelet2_map.osm"),
+            &bevloc_map::LoadOptions::default(),
+        )
+        .unwrap(),
     )
-    .unwrap()
 }
 
 pub fn rig() -> Rig {

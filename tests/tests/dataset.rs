@@ -117,7 +117,8 @@ fn the_map_is_cropped_at_the_perturbed_pose_not_the_true_one() {
         &NoProgress,
     )
     .unwrap();
-    let compiled = CompiledMap::from_map(&load(&tokyo_path())).unwrap();
+    // The dataset's map is the simulated world's (its unmapped dashes mapped).
+    let compiled = CompiledMap::from_map(&bevloc_sim::sim_world(&load(&tokyo_path()))).unwrap();
     let (maps, inits, trues) = (
         per_sample(dir.path(), "map"),
         per_sample(dir.path(), "init_pose"),

@@ -39,7 +39,7 @@
 //! `region` tags, else the map's country from its position; Japan is left).
 
 mod crossing;
-mod dash;
+pub(crate) mod dash;
 mod geom;
 mod handedness;
 mod lanelet;

@@ -2,9 +2,10 @@
 //!
 //! The chain is: [`osm`] parses a Lanelet2 `.osm` file, [`projection`] takes lat/lon to a local
 //! metric frame, and [`build`] turns the ways into the typed [`MapElement`]s of an [`HdMap`].
-//! [`compiled`] packs the map with a spatial index into a compact serde form; [`query`] returns
-//! the elements around a pose in the vehicle frame with fixed capacity; [`encode`] writes them
-//! into the model's fixed tensor.
+//! [`dash_fill`] gives the simulator's training-world variant of a map (unmapped dashes mapped
+//! at the phase they are painted at). [`compiled`] packs the map with a spatial index into a
+//! compact serde form; [`query`] returns the elements around a pose in the vehicle frame with
+//! fixed capacity; [`encode`] writes them into the model's fixed tensor.
 //!
 //! Frames: the map frame is local metric, x east, y north, z up (UTM axes, shifted to an
 //! origin). The vehicle frame is ISO 8855 (x forward, y left, z up); yaw is counter-clockwise
@@ -15,6 +16,7 @@ pub mod error;
 
 // Loading: osm -> projection -> build -> stats.
 pub mod build;
+pub mod dash_fill;
 pub mod osm;
 pub mod projection;
 pub mod stats;
@@ -31,6 +33,7 @@ pub use element::{
 pub use error::MapError;
 // Re-exports of the loading side:
 pub use build::{LoadOptions, build_map, load_map};
+pub use dash_fill::{DashPattern, with_unmapped_dashes_mapped};
 pub use projection::OriginOverride;
 pub use stats::{MapStats, map_stats};
 

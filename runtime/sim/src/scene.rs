@@ -3,10 +3,11 @@
 //! A [`Scene`] holds, in a local frame shifted to the map's corner (f32 keeps sub-millimetre
 //! precision there):
 //! - a uniform grid of ground items: painted runs at their real widths (solid lines, mapped
-//!   dashes exactly on the map's parts, a synthetic 3 m / 6 m pattern for unmapped dashes, stop
-//!   lines, crossing lines), painted stripe triangles, zebra regions, curb bands, road and
-//!   walkway triangles (lanelet polygons: left bound + reversed right bound) and the 3 m
-//!   sidewalk strip beyond each curb and road edge;
+//!   dashes exactly on the map's parts, stop lines, crossing lines; unmapped dashes, which only
+//!   hand-built maps still have since the simulated world maps them ([`crate::sim_world`]), at
+//!   the 3 m / 6 m pattern and id phase of `bevloc_map::DashPattern::UNMAPPED`), painted stripe
+//!   triangles, zebra regions, curb bands, road and walkway triangles (lanelet polygons: left
+//!   bound + reversed right bound) and the 3 m sidewalk strip beyond each curb and road edge;
 //! - upright primitives: posts with a traffic-light head or a sign plate, barrier panels
 //!   (guard rails, fences, walls) of their height;
 //! - procedural building blocks beyond the off-road area.
@@ -287,6 +288,15 @@ impl Scene {
         self.ground_at(self.to_scene(p)).class
     }
 
+    /// The index (into the elements of the map the scene was built from) of the element whose
+    /// paint covers a map-frame point, as [`Scene::ground_class`] sees it; `None` where no
+    /// element's paint is on top (bare ground, or a synthetic zebra stripe).
+    pub fn paint_element_at(&self, p: Point2<f64>) -> Option<usize> {
+        let hit = self.ground_at(self.to_scene(p));
+        let i = hit.paint_index as usize;
+        (hit.paint_index != NO_PAINT && i < self.element_ids.len()).then_some(i)
+    }
+
     /// Counts of the scene's primitives.
     pub fn stats(&self) -> SceneStats {
         self.stats
@@ -538,6 +548,93 @@ mod tests {
             (295..=305).contains(&painted),
             "a third of 90 m painted, got {painted} decimetres"
         );
+    }
+
+    #[test]
+    fn the_simulated_world_paints_unmapped_dashes_where_it_maps_them() {
+        let mut map = straight_road();
+        // A bent line, so that dashes run over its vertex.
+        let line = vec![p(0.0, -1.75), p(40.0, -1.75), p(90.0, 2.0)];
+        map.elements.push(element(
+            9,
+            ElementClass::Divider,
+            vec![line.clone()],
+            0.12,
+            DashPhase::Unmapped,
+        ));
+        let world = crate::sim_world(&map);
+        let e = world.elements.last().unwrap();
+        assert_eq!(
+            (e.id, e.dash, e.ends_are_real),
+            (9, DashPhase::Mapped, true)
+        );
+        let (before, after) = (Scene::new(&map), Scene::new(&world));
+        let ends: Vec<Point2<f64>> = e
+            .parts
+            .iter()
+            .flat_map(|q| [q[0], q[q.len() - 1]])
+            .collect();
+        let at = |s: f64| {
+            if s <= 40.0 {
+                p(s, -1.75)
+            } else {
+                let f = (s - 40.0) / (50.0f64.hypot(3.75));
+                p(40.0 + 50.0 * f, -1.75 + 3.75 * f)
+            }
+        };
+        let length = 40.0 + 50.0f64.hypot(3.75);
+        let (mut painted, mut differ) = (0, 0);
+        for i in 0..(length / 0.02) as usize {
+            let q = at(i as f64 * 0.02 + 0.01);
+            let (b, a) = (before.ground_class(q), after.ground_class(q));
+            painted += usize::from(a == GroundClass::LaneMarking);
+            if a != b {
+                // Only where a cut dash's round join became a flat end: at the line's ends.
+                differ += 1;
+                let near_line_end = [line[0], line[2]].iter().any(|c| (c - q).norm() < 0.07);
+                assert!(near_line_end, "{q:?}: {b:?} before, {a:?} after");
+            }
+            // Away from the road's own centre line (y = 0), the paint is the dashed line's.
+            if a == GroundClass::LaneMarking && q.y < -1.0 {
+                assert_eq!(after.paint_element_at(q), Some(world.elements.len() - 1));
+            }
+        }
+        assert!(differ <= 8, "{differ} samples differ");
+        assert!(
+            painted > 1000,
+            "a third of the line is painted ({painted} samples)"
+        );
+        // The painted ends are the mapped ones: just inside a part end paint, just outside none.
+        for end in &ends {
+            let inside = e
+                .parts
+                .iter()
+                .find(|q| q[0] == *end || q[q.len() - 1] == *end)
+                .map(|q| {
+                    let (from, towards) = if q[0] == *end {
+                        (q[0], q[1])
+                    } else {
+                        (q[q.len() - 1], q[q.len() - 2])
+                    };
+                    let u = (towards - from).normalize();
+                    (from + u * 0.03, from - u * 0.03)
+                })
+                .unwrap();
+            let on_line_end = [line[0], line[2]].iter().any(|c| (c - end).norm() < 1e-9);
+            assert_eq!(
+                after.ground_class(inside.0),
+                GroundClass::LaneMarking,
+                "{end:?}"
+            );
+            if !on_line_end {
+                assert_ne!(
+                    after.ground_class(inside.1),
+                    GroundClass::LaneMarking,
+                    "{end:?}"
+                );
+            }
+        }
+        assert_eq!(after.paint_element_at(p(1.0, 5.0)), None, "bare ground");
     }
 
     #[test]

@@ -145,8 +145,10 @@ impl SimSource {
             ..TrajectoryConfig::default()
         };
         let sampler = TrajectorySampler::new(map, trajectory)?;
-        let compiled = CompiledMap::from_map(map)?;
-        let mut renderer = Renderer::new(map);
+        // Cameras and the network see one world: crate::sim_world, with every painted dash mapped.
+        let world = crate::sim_world(map);
+        let compiled = CompiledMap::from_map(&world)?;
+        let mut renderer = Renderer::new(&world);
         if options.native {
             // A native frame is sampled at pixel centres like a camera's pixels; the resizer's
             // area average then does what supersampling does on the cheap path.

@@ -13,7 +13,8 @@
 //! Crosswalk lanelets are paved like roads; walkways are sidewalk.
 
 use bevloc_map::{
-    BoundaryKind, DashPhase, ElementClass, HdMap, LaneletKind, MapElement, Shape as MapShape,
+    BoundaryKind, DashPattern, DashPhase, ElementClass, HdMap, LaneletKind, MapElement,
+    Shape as MapShape,
 };
 use nalgebra::Point2;
 
@@ -24,9 +25,6 @@ use super::ground::{
 };
 use super::vertical::{Material, Shape, Vertical};
 
-/// Synthetic pattern of dashed lines whose dashes the map does not place (3 m dash, 6 m gap).
-pub(crate) const UNMAPPED_DASH_M: f32 = 3.0;
-pub(crate) const UNMAPPED_PERIOD_M: f32 = 9.0;
 /// Sidewalk reaches this far beyond a curb or the road's edge; beyond it is off-road (grass).
 pub(crate) const SIDEWALK_WIDTH_M: f32 = 3.0;
 /// Barrier panels are cut to this length so their screen bounds stay tight.
@@ -217,9 +215,16 @@ pub(crate) fn build(map: &HdMap, origin: [f64; 2]) -> Parts {
 
 fn add_divider(parts: &mut Parts, e: &MapElement, index: u32, to: &impl Fn(&Point2<f64>) -> V2) {
     let hw = width_or(e.width_m, 0.05, 1.0, 0.12) * 0.5;
+    // Unmapped dashes (hand-built maps; the simulated world maps them, `crate::sim_world`):
+    // the pattern and phase that `bevloc_map::dash_fill` places mapped dashes at, so a map
+    // and its training-world variant paint the same dashes.
     let dashes = (e.dash == DashPhase::Unmapped).then(|| {
-        let phase = (hash64(e.id as u64) % 9000) as f32 / 1000.0;
-        (UNMAPPED_PERIOD_M, UNMAPPED_DASH_M, phase)
+        let pattern = DashPattern::UNMAPPED;
+        (
+            pattern.period_m() as f32,
+            pattern.dash_m() as f32,
+            pattern.phase_m(e.id) as f32,
+        )
     });
     // Mapped dashes: each part is one dash, painted exactly between its real ends.
     let real_ends = e.ends_are_real || e.dash == DashPhase::Mapped;
@@ -650,13 +655,8 @@ fn width_or(value: f64, lo: f64, hi: f64, default: f64) -> f32 {
     }
 }
 
-/// SplitMix64 finaliser: a well-mixed hash of an id, for per-element choices.
-pub(crate) fn hash64(x: u64) -> u64 {
-    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+/// SplitMix64 finaliser, for per-element choices: the one that also draws the dash phase.
+pub(crate) use bevloc_map::dash_fill::hash64;
 
 #[cfg(test)]
 mod tests {
