@@ -47,6 +47,11 @@ pub enum Command {
     /// Write a procedural town as a Lanelet2 map (.osm) and print its summary, or check a
     /// range of seeds (each generated and loaded back; all must be valid and distinct).
     Town(TownArgs),
+    /// The ceiling the data allows: slide the renderer's ground truth of what the cameras
+    /// resolve against the map over the initial-pose deviation, and report how often every
+    /// best match is within 0.1 m / 0.25 m / 0.3 deg of the truth, with the split's size and
+    /// the share of poses with each longitudinal cue in view.
+    Oracle(OracleArgs),
 }
 
 /// The model bundle folders shipped in the source tree.
@@ -236,4 +241,39 @@ pub struct TownArgs {
     /// Rough side of the junction grid, metres (100..=1000).
     #[arg(long, default_value_t = 300.0)]
     pub size: f64,
+}
+
+/// A split of the procedural towns, for `bevloc oracle`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OracleTowns {
+    Train,
+    Val,
+}
+
+/// `bevloc oracle`.
+#[derive(Debug, Args)]
+pub struct OracleArgs {
+    /// Lanelet2 map (.osm) to survey; repeatable.
+    #[arg(long, value_name = "PATH")]
+    pub map: Vec<PathBuf>,
+    /// Survey procedural towns of this split (train: seeds 0.., val: seeds 2^40..).
+    #[arg(long, value_enum)]
+    pub towns: Option<OracleTowns>,
+    /// Towns to survey with --towns.
+    #[arg(long, default_value_t = 20)]
+    pub places: usize,
+    /// Poses per map or town (uniform per metre of lane).
+    #[arg(long, default_value_t = 50)]
+    pub poses: usize,
+    /// Seed of the poses (map i uses seed + i).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[command(flatten)]
+    pub rig: RigArg,
+    /// Name of the split in the report (default: the towns' split or the maps' names).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Also write the report to this JSON file.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
 }

@@ -10,6 +10,7 @@ mod cmd_dataset;
 mod cmd_demo;
 mod cmd_eval;
 mod cmd_map;
+mod cmd_oracle;
 mod cmd_profile;
 mod cmd_render;
 mod cmd_run;
@@ -82,5 +83,6 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Run(args) => cmd_run::run(&args),
         Command::Profile(args) => cmd_profile::run(&args),
         Command::Town(args) => cmd_town::run(&args),
+        Command::Oracle(args) => cmd_oracle::run(&args),
     }
 }
