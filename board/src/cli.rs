@@ -210,8 +210,10 @@ pub struct DatasetArgs {
     /// Samples per shard file.
     #[arg(long, default_value_t = 256)]
     pub shard_size: usize,
-    /// Perturbed initial poses per true pose (K).
-    #[arg(long, default_value_t = 1)]
+    /// Stored reference perturbations per true pose (K): the map encoded in Rust at K fixed
+    /// initial poses, for fixed-delta validation and the loader's golden check. 0 for training
+    /// sets (the loader draws a fresh deviation per use from the stored margin map).
+    #[arg(long, default_value_t = 0)]
     pub perturbations: usize,
     /// Render native-resolution images and run the runtime's resizer on them (slower) instead
     /// of rendering directly at the model-input camera.

@@ -74,15 +74,13 @@ pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
     let report = write_dataset(&source, plan, &args.out, &Bar(bar.clone()))?;
     bar.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
-    let rate = if report.written_samples > 0 {
-        report.written_samples as f64 / secs
-    } else {
-        0.0
-    };
     let i = &report.index;
+    for why in &report.redone {
+        eprintln!("rewrote a shard found on disk: {why}");
+    }
     log::info!(
-        "{}: {} samples x K={} in {} shards ({} written, {} kept); made {} samples in {:.1} s \
-         ({:.2} samples/s)",
+        "{}: {} samples (K={} stored perturbations) in {} shards ({} written, {} kept); made {} \
+         samples in {:.1} s",
         args.out.display(),
         i.count,
         i.meta.layout.perturbations,
@@ -91,11 +89,39 @@ pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
         report.skipped_shards,
         report.written_samples,
         secs,
-        rate
+    );
+    let run = &i.run;
+    if run.samples_made > 0 {
+        let cpu = run
+            .cpu_s_per_sample
+            .map_or_else(|| "n/a".to_string(), |c| format!("{c:.3}"));
+        let st = &run.stage_s_per_sample;
+        eprintln!(
+            "throughput: {:.2} samples/s on {} threads, {cpu} CPU s/sample (render {:.3}, \
+             images {:.3}, bev_truth {:.3}, margin map {:.3}, stored perturbations {:.3})",
+            run.samples_per_s,
+            run.threads,
+            st.render,
+            st.images,
+            st.bev_truth,
+            st.margin_map,
+            st.perturbations
+        );
+    }
+    eprintln!(
+        "size: {:.0} bytes/sample, {:.2} GB per 100,000 samples",
+        run.bytes_per_sample,
+        run.bytes_per_sample * 1e5 / 1e9
     );
     eprintln!(
-        "longitudinal cue in range: {:.3} of {} (sample, perturbation) pairs",
-        i.cue_fraction, i.pairs
+        "longitudinal cue in range of the true pose: {:.3} of {} samples",
+        i.cue_fraction_true, i.count
     );
+    if i.pairs > 0 {
+        eprintln!(
+            "longitudinal cue in range: {:.3} of {} stored (sample, perturbation) pairs",
+            i.cue_fraction, i.pairs
+        );
+    }
     Ok(())
 }

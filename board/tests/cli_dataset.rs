@@ -7,15 +7,20 @@ use std::path::Path;
 
 use common::{bevloc, karlsruhe, s, text, tokyo};
 
+/// Every file by name; `index.json` without its `run` figures (timings of the run).
 fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     std::fs::read_dir(dir)
         .unwrap()
         .map(|e| e.unwrap().path())
         .map(|p| {
-            (
-                p.file_name().unwrap().to_string_lossy().into_owned(),
-                std::fs::read(&p).unwrap(),
-            )
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            let mut bytes = std::fs::read(&p).unwrap();
+            if name == "index.json" {
+                let mut v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+                v.as_object_mut().unwrap().remove("run");
+                bytes = serde_json::to_vec(&v).unwrap();
+            }
+            (name, bytes)
         })
         .collect()
 }
@@ -48,6 +53,8 @@ fn dataset_writes_shards_and_a_resumed_run_skips_them_with_identical_bytes() {
     let (_, stderr) = text(&run);
     assert!(run.status.success(), "{stderr}");
     assert!(stderr.contains("longitudinal cue in range"), "{stderr}");
+    assert!(stderr.contains("samples/s on"), "{stderr}");
+    assert!(stderr.contains("GB per 100,000 samples"), "{stderr}");
     let first = files(&out);
     let names: Vec<&str> = first.keys().map(String::as_str).collect();
     assert_eq!(
@@ -75,6 +82,11 @@ fn dataset_writes_shards_and_a_resumed_run_skips_them_with_identical_bytes() {
     assert_eq!(index["meta"]["layout"]["image_w"], 320);
     let fraction = index["cue_fraction"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&fraction));
+    // The run's figures (left out of `files`, they are timings).
+    let raw: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("index.json")).unwrap()).unwrap();
+    assert!(raw["run"]["samples_per_s"].as_f64().unwrap() > 0.0);
+    assert_eq!(raw["run"]["samples_made"], 8);
 
     // Resume: every shard is kept, nothing changes.
     let std::process::Output { status, stderr, .. } = bevloc_info(&[
@@ -117,7 +129,16 @@ fn dataset_writes_shards_and_a_resumed_run_skips_them_with_identical_bytes() {
             "1",
         ],
     );
-    assert!(run.status.success(), "{}", text(&run).1);
+    let (_, stderr) = text(&run);
+    assert!(run.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("shard-00001.safetensors: 9 bytes, its sidecar says"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("shard-00002.safetensors: missing"),
+        "{stderr}"
+    );
     assert_eq!(files(&out), first);
 }
 
@@ -177,7 +198,7 @@ fn dataset_bad_arguments_exit_2() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("ds");
     for extra in [
-        &["--perturbations", "0"][..],
+        &["--perturbations", "65"][..],
         &["--shard-size", "0"],
         &["--split", "test"],
     ] {

@@ -28,7 +28,9 @@ def test_items(synth_data: Path) -> None:
     assert shapes["vehicle_from_camera"] == (torch.float64, (6, 7))
     assert shapes["intrinsics"] == (torch.float64, (6, 4))
     assert int(it["sample_index"]) == 5 and int(it["perturbation"]) == 1
-    raw = ds.read(5, ("map", "target"))
+    assert int(it["mirrored"]) == 0
+    raw = ds.read(5, ("map", "target", "images"))
+    np.testing.assert_array_equal(raw["images"], it["images"].numpy())
     np.testing.assert_array_equal(raw["map"][1], it["map"].numpy())
     np.testing.assert_array_equal(raw["target"][1], it["target"].numpy())
 
@@ -37,6 +39,22 @@ def test_random_perturbation_per_access(synth_data: Path) -> None:
     ds = BevlocDataset(synth_data, seed=0)
     ks = {int(ds[3]["perturbation"]) for _ in range(40)}
     assert ks == {0, 1}
+
+
+def test_fresh_deviations_are_keyed_by_epoch(tmp_path: Path) -> None:
+    from test_shard_reader import stub_encoder
+
+    ds = BevlocDataset(make_dataset(tmp_path / "d", n=6, k=0, shard_size=4), seed=3, encoder=stub_encoder)
+    assert ds.k == 0 and ds.pairs == 6
+    s = PairSampler(len(ds), ds.k, seed=3)
+    s.set_epoch(4)
+    pairs = list(s)
+    assert {k for _, k in pairs} == {4}
+    a, b = ds[pairs[0]], ds[pairs[0]]
+    torch.testing.assert_close(a["target"], b["target"])
+    c = ds[(pairs[0][0], 5)]
+    assert not torch.equal(a["target"], c["target"])
+    assert a["map"].shape == (32, 128, 8) and a["has_cue"].dtype == torch.uint8
 
 
 def test_pair_sampler_deterministic_and_resumable() -> None:
@@ -92,7 +110,7 @@ def test_missing_index_and_shard(tmp_path: Path) -> None:
         BevlocDataset(tmp_path)
     root = make_dataset(tmp_path / "d", n=4)
     (root / "shard-00000.safetensors").unlink()
-    with pytest.raises(DatasetError, match="shard file missing"):
+    with pytest.raises(DatasetError, match="shard-00000.safetensors: shard file missing"):
         BevlocDataset(root)[0]
 
 

@@ -42,6 +42,52 @@ fn per_sample(dir: &Path, name: &str) -> Vec<Vec<u8>> {
     out
 }
 
+/// Each sample's slices of the ragged tensors: its compressed images (blob + `image_offsets`)
+/// or its margin map (`lm_*` + `lm_offsets`), in sample order.
+fn per_sample_ragged(dir: &Path, what: &str) -> Vec<Vec<u8>> {
+    let index: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("index.json")).unwrap()).unwrap();
+    let i64s = |d: &[u8]| -> Vec<usize> {
+        d.chunks(8)
+            .map(|c| i64::from_le_bytes(c.try_into().unwrap()) as usize)
+            .collect()
+    };
+    let mut out = Vec::new();
+    for shard in index["shards"].as_array().unwrap() {
+        let bytes = std::fs::read(dir.join(shard["file"].as_str().unwrap())).unwrap();
+        let st = SafeTensors::deserialize(&bytes).unwrap();
+        let n = shard["samples"].as_u64().unwrap() as usize;
+        if what == "images" {
+            let blob = st.tensor("images_jpeg").unwrap();
+            let off = i64s(st.tensor("image_offsets").unwrap().data());
+            for i in 0..n {
+                let cams = &off[i * 12..(i + 1) * 12];
+                out.push(blob.data()[cams[0]..cams[10] + cams[11]].to_vec());
+            }
+        } else {
+            let off = i64s(st.tensor("lm_offsets").unwrap().data());
+            let mut sample = vec![Vec::new(); n];
+            for (col, (name, row)) in [("lm_elements", 48), ("lm_runs", 32), ("lm_points", 8)]
+                .into_iter()
+                .enumerate()
+            {
+                let t = st.tensor(name).unwrap();
+                let total = t.shape()[0];
+                for (i, s) in sample.iter_mut().enumerate() {
+                    let end = if i + 1 < n {
+                        off[(i + 1) * 3 + col]
+                    } else {
+                        total
+                    };
+                    s.extend_from_slice(&t.data()[off[i * 3 + col] * row..end * row]);
+                }
+            }
+            out.extend(sample);
+        }
+    }
+    out
+}
+
 fn pose(v: &[u8]) -> Isometry2<f64> {
     let f: Vec<f64> = v
         .chunks(8)
@@ -81,8 +127,14 @@ fn samples_do_not_depend_on_shard_size_or_thread_count() {
             )
         })
         .unwrap();
+    for what in ["images", "margin map"] {
+        assert_eq!(
+            per_sample_ragged(a.path(), what),
+            per_sample_ragged(b.path(), what),
+            "{what}"
+        );
+    }
     for name in [
-        "images",
         "map",
         "vector_mask",
         "target",
@@ -99,7 +151,7 @@ fn samples_do_not_depend_on_shard_size_or_thread_count() {
         );
     }
     // And different samples do differ.
-    let images = per_sample(a.path(), "images");
+    let images = per_sample_ragged(a.path(), "images");
     assert_ne!(images[0], images[1]);
 }
 

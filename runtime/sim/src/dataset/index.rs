@@ -5,12 +5,13 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::error::DatasetError;
+use super::images::ImageCodec;
 use super::layout::SampleLayout;
 use super::shard::{SHARD_FORMAT_VERSION, ShardRecord, sha256_hex};
 use crate::trajectory::{Perturbation, Split};
 
-/// Version of `index.json`'s layout.
-pub const INDEX_FORMAT_VERSION: u32 = 1;
+/// Version of `index.json`'s layout. 2: image codec, margin range, mirror check, run figures.
+pub const INDEX_FORMAT_VERSION: u32 = 2;
 
 /// The file name of the index.
 pub const INDEX_FILE: &str = "index.json";
@@ -65,8 +66,20 @@ pub struct DatasetMeta {
     pub bev_truth_classes: Vec<String>,
     /// Side of a `bev_truth` cell, metres.
     pub bev_truth_cell_m: f64,
-    /// The training perturbation's half-widths.
+    /// The training perturbation's half-widths: the bounds a loader draws fresh deviations in,
+    /// and those of the K stored ones.
     pub perturbation: Perturbation,
+    /// The box (true vehicle frame) of the stored margin map `lm_*`: it holds the BEV box of
+    /// every initial frame within `perturbation`, so a crop in any such frame is complete.
+    pub margin_range: serde_json::Value,
+    /// Codes of `lm_elements` columns 1..3, by value.
+    pub lm_classes: Vec<String>,
+    pub lm_shapes: Vec<String>,
+    pub lm_dashes: Vec<String>,
+    /// How the camera images are compressed.
+    pub images: ImageCodec,
+    /// Whether the nominal rig allows mirror augmentation, and with which camera pairs.
+    pub mirror: MirrorCheck,
     /// Half-width of the lateral offset of true poses from the centreline, metres.
     pub lateral_offset_m: f64,
     /// True if images were rendered at native resolution and run through the runtime's
@@ -90,12 +103,31 @@ impl DatasetMeta {
     }
 }
 
+/// Whether a left-right mirrored sample is a sample of the same rig: every camera has a
+/// partner (itself for a camera on the centre line) whose extrinsics are its mirror image in
+/// the vehicle's x-z plane and whose intrinsics are those of the flipped image (same focal
+/// lengths and cy, cx at `W - 1 - cx`), within the tolerances below.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MirrorCheck {
+    pub allowed: bool,
+    /// Camera name pairs swapped by the mirror (a centre camera pairs with itself), rig order.
+    pub pairs: Vec<[String; 2]>,
+    /// Why it is not allowed (empty when it is).
+    pub reason: String,
+    /// Tolerances of the check: pixels, metres, radians.
+    pub tol_px: f64,
+    pub tol_m: f64,
+    pub tol_rad: f64,
+}
+
 /// One shard as listed in the index.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ShardEntry {
     pub file: String,
     pub first_sample: u64,
     pub samples: usize,
+    /// File size, bytes: a reader names a truncated shard before parsing it.
+    pub bytes: u64,
     pub sha256: String,
 }
 
@@ -105,9 +137,43 @@ impl From<&ShardRecord> for ShardEntry {
             file: r.file.clone(),
             first_sample: r.first_sample,
             samples: r.samples,
+            bytes: r.bytes,
             sha256: r.sha256.clone(),
         }
     }
+}
+
+/// Per-sample CPU seconds by stage (each sample's stages timed on its worker thread).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StageSeconds {
+    pub render: f64,
+    pub images: f64,
+    pub bev_truth: f64,
+    pub margin_map: f64,
+    pub perturbations: f64,
+}
+
+/// How fast this folder's last run made its samples. Not content: left out of comparisons of
+/// datasets, and of the fingerprint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunFigures {
+    /// Worker threads.
+    pub threads: usize,
+    /// Samples made in this run (those of the shards written, not kept).
+    pub samples_made: u64,
+    /// Wall time of the run, seconds.
+    pub wall_s: f64,
+    /// `samples_made / wall_s`, or 0 when nothing was made.
+    pub samples_per_s: f64,
+    /// Process CPU time of the run (user + system, all threads), seconds; `None` where the
+    /// platform does not say (read from `/proc/self/stat`).
+    pub cpu_s: Option<f64>,
+    /// `cpu_s / samples_made`.
+    pub cpu_s_per_sample: Option<f64>,
+    /// Mean per-sample seconds by stage, on the worker threads.
+    pub stage_s_per_sample: StageSeconds,
+    /// Mean shard bytes per sample over the whole dataset.
+    pub bytes_per_sample: f64,
 }
 
 /// The whole `index.json`.
@@ -125,24 +191,37 @@ pub struct DatasetIndex {
     /// Samples per shard (the last may hold fewer).
     pub shard_size: usize,
     pub shards: Vec<ShardEntry>,
-    /// (sample, perturbation) pairs: `count * K`.
+    /// (sample, stored perturbation) pairs: `count * K`.
     pub pairs: u64,
-    /// Pairs whose initial frame has a longitudinal cue in range.
+    /// Stored pairs whose initial frame has a longitudinal cue in range.
     pub cue_pairs: u64,
-    /// `cue_pairs / pairs`.
+    /// `cue_pairs / pairs` (0 without stored pairs).
     pub cue_fraction: f64,
+    /// Samples with a longitudinal cue in the BEV range of the true pose.
+    pub cue_samples: u64,
+    /// `cue_samples / count`.
+    pub cue_fraction_true: f64,
+    /// Samples whose margin map lost elements to the query's capacity.
+    pub margin_truncated: u64,
+    /// Total shard bytes.
+    pub bytes: u64,
+    /// The figures of the run that wrote this index.
+    pub run: RunFigures,
 }
 
 impl DatasetIndex {
     /// Builds the index from the shard records of a finished dataset.
-    pub fn new(meta: DatasetMeta, count: u64, shard_size: usize, records: &[ShardRecord]) -> Self {
+    pub fn new(
+        meta: DatasetMeta,
+        count: u64,
+        shard_size: usize,
+        records: &[ShardRecord],
+        run: RunFigures,
+    ) -> Self {
         let pairs = count * meta.layout.perturbations as u64;
         let cue_pairs: u64 = records.iter().map(|r| r.cue_pairs as u64).sum();
-        let cue_fraction = if pairs > 0 {
-            cue_pairs as f64 / pairs as f64
-        } else {
-            0.0
-        };
+        let cue_samples: u64 = records.iter().map(|r| r.cue_samples as u64).sum();
+        let ratio = |a: u64, b: u64| if b > 0 { a as f64 / b as f64 } else { 0.0 };
         DatasetIndex {
             format: "bevloc-dataset".into(),
             format_version: INDEX_FORMAT_VERSION,
@@ -154,7 +233,12 @@ impl DatasetIndex {
             shards: records.iter().map(ShardEntry::from).collect(),
             pairs,
             cue_pairs,
-            cue_fraction,
+            cue_fraction: ratio(cue_pairs, pairs),
+            cue_samples,
+            cue_fraction_true: ratio(cue_samples, count),
+            margin_truncated: records.iter().map(|r| r.margin_truncated as u64).sum(),
+            bytes: records.iter().map(|r| r.bytes).sum(),
+            run,
         }
     }
 }

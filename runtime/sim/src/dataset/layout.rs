@@ -10,6 +10,10 @@ pub const MAP_VECTORS: usize = bevloc_map::MAX_VECTORS;
 pub const MAP_ATTRS: usize = bevloc_map::ATTRS;
 /// Side of a BEV-truth cell, metres.
 pub const BEV_TRUTH_CELL_M: f64 = 0.5;
+/// Columns of `lm_elements`: id, class, shape, dash, first_run, run_count.
+pub const LM_ELEMENT_COLS: usize = 6;
+/// Columns of `lm_runs`: first_point, point_count, start_is_real, end_is_real.
+pub const LM_RUN_COLS: usize = 4;
 
 /// The sizes that fix every tensor's shape in a dataset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -19,7 +23,7 @@ pub struct SampleLayout {
     /// Model-input image height and width, pixels.
     pub image_h: usize,
     pub image_w: usize,
-    /// Perturbations (initial poses) per true pose: K.
+    /// Stored reference perturbations (Rust-encoded map tensors) per true pose: K, 0 for none.
     pub perturbations: usize,
     /// BEV-truth grid rows (along vehicle x) and columns (along vehicle y).
     pub bev_h: usize,
@@ -27,9 +31,9 @@ pub struct SampleLayout {
 }
 
 impl SampleLayout {
-    /// Bytes of one sample's images.
-    pub fn image_len(&self) -> usize {
-        self.n_cams * self.image_h * self.image_w * 3
+    /// Bytes of one camera's raw RGB image.
+    pub fn camera_image_len(&self) -> usize {
+        self.image_h * self.image_w * 3
     }
 
     /// Floats of one perturbation's map tensor.

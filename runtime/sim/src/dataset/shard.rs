@@ -8,11 +8,15 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use super::error::DatasetError;
-use super::layout::{MAP_ATTRS, MAP_ELEMENTS, MAP_VECTORS, SampleLayout};
+use super::images::ImageCodec;
+use super::layout::{
+    LM_ELEMENT_COLS, LM_RUN_COLS, MAP_ATTRS, MAP_ELEMENTS, MAP_VECTORS, SampleLayout,
+};
 use super::sample::Sample;
 
 /// Version of the shard tensors' layout; bump on any change of names, shapes or meaning.
-pub const SHARD_FORMAT_VERSION: u32 = 1;
+/// 2: compressed images, the ragged margin map `lm_*`, the K reference tensors optional.
+pub const SHARD_FORMAT_VERSION: u32 = 2;
 
 /// The one `__metadata__` key of a shard. safetensors writes its metadata map in hash order,
 /// so a single key (holding a JSON string) is what keeps shard bytes deterministic.
@@ -40,8 +44,12 @@ pub struct ShardRecord {
     pub first_sample: u64,
     /// Samples in this shard.
     pub samples: usize,
-    /// (sample, perturbation) pairs with a longitudinal cue in range.
+    /// (sample, stored perturbation) pairs with a longitudinal cue in range.
     pub cue_pairs: usize,
+    /// Samples with a longitudinal cue in the BEV range of the true pose.
+    pub cue_samples: usize,
+    /// Samples whose margin map query ran out of capacity (elements left out).
+    pub margin_truncated: usize,
     /// Size of the shard file, bytes.
     pub bytes: u64,
     /// Lower-case hex SHA-256 of the shard file.
@@ -56,9 +64,12 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
     digest.iter().map(|b| format!("{b:02x}")).collect()
 }
 
-/// Serialises samples (in order) into one shard's safetensors bytes.
+/// Serialises samples (in order) into one shard's safetensors bytes. The images go into one
+/// blob, `codec.tensor_name()`, addressed by `image_offsets`; the margin maps into the ragged
+/// `lm_*` tensors addressed by `lm_offsets`; the K reference tensors only when K >= 1.
 pub fn shard_bytes(
     layout: &SampleLayout,
+    codec: ImageCodec,
     shard: usize,
     samples: &[Sample],
     path: &Path,
@@ -68,62 +79,72 @@ pub fn shard_bytes(
     }
     let n = samples.len();
     let (c, k) = (layout.n_cams, layout.perturbations);
-    let images: Vec<u8> = samples
-        .iter()
-        .flat_map(|s| s.images.iter().copied())
-        .collect();
-    let has_cue: Vec<u8> = samples
-        .iter()
-        .flat_map(|s| s.has_cue.iter().copied())
-        .collect();
-    let bev_truth: Vec<u8> = samples
-        .iter()
-        .flat_map(|s| s.bev_truth.iter().copied())
-        .collect();
-    let map = f32_bytes(samples.iter().flat_map(|s| s.map.iter().copied()));
-    let element_mask = f32_bytes(samples.iter().flat_map(|s| s.element_mask.iter().copied()));
-    let vector_mask = f32_bytes(samples.iter().flat_map(|s| s.vector_mask.iter().copied()));
-    let target = f32_bytes(samples.iter().flat_map(|s| s.target.iter().copied()));
-    let init_pose = f64_bytes(samples.iter().flat_map(|s| s.init_pose.iter().copied()));
-    let true_pose = f64_bytes(samples.iter().flat_map(|s| s.true_pose.iter().copied()));
-    let vfc = f64_bytes(
-        samples
-            .iter()
-            .flat_map(|s| s.vehicle_from_camera.iter().copied()),
-    );
-    let intrinsics = f64_bytes(samples.iter().flat_map(|s| s.intrinsics.iter().copied()));
+
+    let image_total: usize = samples.iter().flat_map(|s| &s.images).map(Vec::len).sum();
+    let mut images = Vec::with_capacity(image_total);
+    let mut image_offsets = Vec::with_capacity(n * c * 2);
+    for s in samples {
+        for img in &s.images {
+            image_offsets.extend([images.len() as i64, img.len() as i64]);
+            images.extend_from_slice(img);
+        }
+    }
+
+    let (mut lm_elements, mut lm_runs, mut lm_points) = (Vec::new(), Vec::new(), Vec::new());
+    let mut lm_offsets = Vec::with_capacity(n * 3);
+    let (mut e_rows, mut r_rows, mut p_rows) = (0usize, 0usize, 0usize);
+    for s in samples {
+        let m = &s.margin_map;
+        lm_offsets.extend([e_rows as i64, r_rows as i64, p_rows as i64]);
+        lm_elements.extend(m.elements.iter().flatten().copied());
+        lm_runs.extend(m.runs.iter().flatten().copied());
+        lm_points.extend(m.points.iter().flatten().copied());
+        e_rows += m.elements.len();
+        r_rows += m.runs.len();
+        p_rows += m.points.len();
+    }
+
+    let cat_u8 = |f: fn(&Sample) -> &[u8]| -> Vec<u8> {
+        let mut v = Vec::new();
+        samples.iter().for_each(|s| v.extend_from_slice(f(s)));
+        v
+    };
+    let cat_f32 = |f: fn(&Sample) -> &[f32]| f32_bytes(samples.iter().flat_map(f).copied());
+    let cat_f64 = |f: fn(&Sample) -> &[f64]| f64_bytes(samples.iter().flat_map(f).copied());
+
+    let image_offsets = i64_bytes(image_offsets.into_iter());
+    let lm_elements = i64_bytes(lm_elements.into_iter());
+    let lm_runs = i64_bytes(lm_runs.into_iter());
+    let lm_points = f32_bytes(lm_points.into_iter());
+    let lm_offsets = i64_bytes(lm_offsets.into_iter());
+    let true_pose = cat_f64(|s| &s.true_pose);
+    let has_cue_true: Vec<u8> = samples.iter().map(|s| s.has_cue_true).collect();
+    let bev_truth = cat_u8(|s| &s.bev_truth);
+    let vfc = cat_f64(|s| &s.vehicle_from_camera);
+    let intrinsics = cat_f64(|s| &s.intrinsics);
     let sample_index = i64_bytes(samples.iter().map(|s| s.index as i64));
     let lanelet_id = i64_bytes(samples.iter().map(|s| s.lanelet_id));
+    let map = cat_f32(|s| &s.map);
+    let element_mask = cat_f32(|s| &s.element_mask);
+    let vector_mask = cat_f32(|s| &s.vector_mask);
+    let target = cat_f32(|s| &s.target);
+    let init_pose = cat_f64(|s| &s.init_pose);
+    let has_cue = cat_u8(|s| &s.has_cue);
 
-    let specs: [(&str, Dtype, Vec<usize>, &[u8]); 13] = [
+    let mut specs: Vec<(&str, Dtype, Vec<usize>, &[u8])> = vec![
+        (codec.tensor_name(), Dtype::U8, vec![images.len()], &images),
+        ("image_offsets", Dtype::I64, vec![n, c, 2], &image_offsets),
         (
-            "images",
-            Dtype::U8,
-            vec![n, c, layout.image_h, layout.image_w, 3],
-            &images,
+            "lm_elements",
+            Dtype::I64,
+            vec![e_rows, LM_ELEMENT_COLS],
+            &lm_elements,
         ),
-        (
-            "map",
-            Dtype::F32,
-            vec![n, k, MAP_ELEMENTS, MAP_VECTORS, MAP_ATTRS],
-            &map,
-        ),
-        (
-            "element_mask",
-            Dtype::F32,
-            vec![n, k, MAP_ELEMENTS],
-            &element_mask,
-        ),
-        (
-            "vector_mask",
-            Dtype::F32,
-            vec![n, k, MAP_ELEMENTS, MAP_VECTORS],
-            &vector_mask,
-        ),
-        ("target", Dtype::F32, vec![n, k, 3], &target),
-        ("init_pose", Dtype::F64, vec![n, k, 3], &init_pose),
+        ("lm_runs", Dtype::I64, vec![r_rows, LM_RUN_COLS], &lm_runs),
+        ("lm_points", Dtype::F32, vec![p_rows, 2], &lm_points),
+        ("lm_offsets", Dtype::I64, vec![n, 3], &lm_offsets),
         ("true_pose", Dtype::F64, vec![n, 3], &true_pose),
-        ("has_cue", Dtype::U8, vec![n, k], &has_cue),
+        ("has_cue_true", Dtype::U8, vec![n], &has_cue_true),
         (
             "bev_truth",
             Dtype::U8,
@@ -135,6 +156,31 @@ pub fn shard_bytes(
         ("sample_index", Dtype::I64, vec![n], &sample_index),
         ("lanelet_id", Dtype::I64, vec![n], &lanelet_id),
     ];
+    if k > 0 {
+        specs.extend([
+            (
+                "map",
+                Dtype::F32,
+                vec![n, k, MAP_ELEMENTS, MAP_VECTORS, MAP_ATTRS],
+                map.as_slice(),
+            ),
+            (
+                "element_mask",
+                Dtype::F32,
+                vec![n, k, MAP_ELEMENTS],
+                &element_mask,
+            ),
+            (
+                "vector_mask",
+                Dtype::F32,
+                vec![n, k, MAP_ELEMENTS, MAP_VECTORS],
+                &vector_mask,
+            ),
+            ("target", Dtype::F32, vec![n, k, 3], &target),
+            ("init_pose", Dtype::F64, vec![n, k, 3], &init_pose),
+            ("has_cue", Dtype::U8, vec![n, k], &has_cue),
+        ]);
+    }
     let st_err = |e: safetensors::SafeTensorError| DatasetError::Safetensors {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -171,34 +217,64 @@ fn i64_bytes(values: impl Iterator<Item = i64>) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::dataset::sample::MarginMap;
     use safetensors::SafeTensors;
 
-    fn layout() -> SampleLayout {
+    fn layout(k: usize) -> SampleLayout {
         SampleLayout {
             n_cams: 2,
             image_h: 4,
             image_w: 5,
-            perturbations: 3,
+            perturbations: k,
             bev_h: 6,
             bev_w: 3,
         }
     }
 
+    fn i64s(data: &[u8]) -> Vec<i64> {
+        data.chunks(8)
+            .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
+            .collect()
+    }
+
     #[test]
     fn shard_round_trips_through_safetensors_with_stable_bytes() {
-        let l = layout();
+        let l = layout(3);
         let mut a = Sample::zeroed(&l, 10);
-        a.images[7] = 200;
+        a.images = vec![vec![1, 2, 3], vec![200; 5]];
         a.target = vec![1.5, -0.5, 0.01, 0.0, 0.0, 0.0, 0.0, 0.0, -2.0];
         a.true_pose = [100.25, -3.0, 1.0];
-        let b = Sample::zeroed(&l, 11);
+        a.margin_map = MarginMap {
+            elements: vec![[7, 1, 1, 0, 0, 2]],
+            runs: vec![[0, 2, 1, 0], [2, 1, 0, 0]],
+            points: vec![[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]],
+            truncated: false,
+        };
+        let mut b = Sample::zeroed(&l, 11);
+        b.images = vec![vec![9], vec![8, 7]];
+        b.margin_map = MarginMap {
+            elements: vec![[8, 4, 0, 0, 0, 1], [9, 0, 2, 0, 1, 1]],
+            runs: vec![[0, 1, 1, 1], [1, 3, 0, 0]],
+            points: vec![[0.5, 0.5], [1.0, 1.0], [2.0, 1.0], [1.0, 1.0]],
+            truncated: false,
+        };
         let path = Path::new("x.safetensors");
-        let bytes = shard_bytes(&l, 4, &[a.clone(), b.clone()], path).unwrap();
-        assert_eq!(bytes, shard_bytes(&l, 4, &[a, b], path).unwrap());
+        let codec = ImageCodec::DEFAULT;
+        let bytes = shard_bytes(&l, codec, 4, &[a.clone(), b.clone()], path).unwrap();
+        assert_eq!(bytes, shard_bytes(&l, codec, 4, &[a, b], path).unwrap());
         let st = SafeTensors::deserialize(&bytes).unwrap();
-        let images = st.tensor("images").unwrap();
-        assert_eq!(images.shape(), &[2, 2, 4, 5, 3]);
-        assert_eq!(images.data()[7], 200);
+        let blob = st.tensor("images_jpeg").unwrap();
+        assert_eq!(blob.data(), &[1, 2, 3, 200, 200, 200, 200, 200, 9, 8, 7]);
+        let offsets = st.tensor("image_offsets").unwrap();
+        assert_eq!(offsets.shape(), &[2, 2, 2]);
+        assert_eq!(i64s(offsets.data()), vec![0, 3, 3, 5, 8, 1, 9, 2]);
+        let lm = st.tensor("lm_offsets").unwrap();
+        assert_eq!(i64s(lm.data()), vec![0, 0, 0, 1, 2, 3]);
+        assert_eq!(st.tensor("lm_elements").unwrap().shape(), &[3, 6]);
+        assert_eq!(st.tensor("lm_runs").unwrap().shape(), &[4, 4]);
+        let points = st.tensor("lm_points").unwrap();
+        assert_eq!(points.shape(), &[7, 2]);
+        assert_eq!(&points.data()[24..28], &0.5f32.to_le_bytes());
         let target = st.tensor("target").unwrap();
         assert_eq!(target.dtype(), Dtype::F32);
         assert_eq!(&target.data()[32..36], &(-2.0f32).to_le_bytes());
@@ -212,11 +288,23 @@ mod tests {
     }
 
     #[test]
+    fn without_stored_perturbations_the_reference_tensors_are_left_out() {
+        let l = layout(0);
+        let a = Sample::zeroed(&l, 0);
+        let bytes = shard_bytes(&l, ImageCodec::Png, 0, &[a], Path::new("s")).unwrap();
+        let st = SafeTensors::deserialize(&bytes).unwrap();
+        assert!(st.tensor("map").is_err() && st.tensor("target").is_err());
+        // An empty margin map and empty images are zero-row tensors, not missing ones.
+        assert_eq!(st.tensor("lm_points").unwrap().shape(), &[0, 2]);
+        assert_eq!(st.tensor("images_png").unwrap().shape(), &[0]);
+    }
+
+    #[test]
     fn misshapen_sample_is_refused_with_its_tensor_named() {
-        let l = layout();
+        let l = layout(3);
         let mut a = Sample::zeroed(&l, 3);
         a.has_cue.pop();
-        let err = shard_bytes(&l, 0, &[a], Path::new("s")).unwrap_err();
+        let err = shard_bytes(&l, ImageCodec::DEFAULT, 0, &[a], Path::new("s")).unwrap_err();
         assert!(matches!(
             err,
             DatasetError::SampleShape {
@@ -226,5 +314,9 @@ mod tests {
             }
         ));
         assert!(err.to_string().contains("has_cue"));
+        let mut b = Sample::zeroed(&l, 4);
+        b.margin_map.elements.push([1, 0, 1, 0, 0, 1]);
+        let err = shard_bytes(&l, ImageCodec::DEFAULT, 0, &[b], Path::new("s")).unwrap_err();
+        assert!(err.to_string().contains("sample 4"), "{err}");
     }
 }

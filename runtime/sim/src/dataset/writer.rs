@@ -3,15 +3,16 @@
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use super::error::DatasetError;
-use super::index::{DatasetIndex, DatasetMeta, INDEX_FILE};
+use super::index::{DatasetIndex, DatasetMeta, INDEX_FILE, RunFigures, StageSeconds};
 use super::layout::SampleLayout;
-use super::sample::Sample;
+use super::sample::{Sample, StageTimes};
 use super::shard::{ShardRecord, sha256_hex, shard_bytes, shard_file_name, sidecar_file_name};
 
 /// Makes sample `i` of a dataset. Implementations must make the content depend on `index` and
@@ -101,6 +102,23 @@ pub struct WriteReport {
     pub skipped_shards: usize,
     /// Samples made in this run (those of the written shards).
     pub written_samples: u64,
+    /// Shards found on disk but not kept, each with the file and why (missing, truncated,
+    /// altered, made with other settings): they were rewritten.
+    pub redone: Vec<String>,
+}
+
+/// Process CPU time so far (user + system, all threads), seconds, from `/proc/self/stat`;
+/// `None` where that file is not there or not as expected.
+pub fn process_cpu_s() -> Option<f64> {
+    let stat = fs::read_to_string("/proc/self/stat").ok()?;
+    // The command name (field 2) may hold spaces; the fields after its ')' are plain.
+    let rest = stat.get(stat.rfind(')')? + 1..)?;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    // utime and stime are fields 14 and 15 of the whole line, 12 and 13 after the name, in
+    // clock ticks of USER_HZ, which Linux fixes at 100 on every architecture it runs on.
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
 }
 
 /// Writes (or completes) a dataset in `out`: one safetensors file and one sidecar per shard,
@@ -125,18 +143,29 @@ pub fn write_dataset(
         });
     }
     let layout = source.layout();
+    let codec = source.meta().images;
     let fingerprint = source.meta().fingerprint();
+    let (wall, cpu0) = (Instant::now(), process_cpu_s());
+    let mut stages = StageTimes::default();
     progress.begin(plan.count);
     let mut records = Vec::with_capacity(plan.shard_count());
     let (mut written, mut skipped, mut written_samples) = (0, 0, 0);
+    let mut redone = Vec::new();
     for k in 0..plan.shard_count() {
         let (first, n) = plan.shard_span(k);
-        if let Some(record) = complete_shard(out, k, first, n, &fingerprint) {
-            log::info!("shard {} complete on disk, skipped", record.file);
-            progress.skipped(n as u64);
-            records.push(record);
-            skipped += 1;
-            continue;
+        match complete_shard(out, k, first, n, &fingerprint)? {
+            ShardState::Complete(record) => {
+                log::info!("shard {} complete on disk, skipped", record.file);
+                progress.skipped(n as u64);
+                records.push(record);
+                skipped += 1;
+                continue;
+            }
+            ShardState::Absent => {}
+            ShardState::Redo(why) => {
+                log::warn!("{why}; it will be rewritten");
+                redone.push(why);
+            }
         }
         let samples: Vec<Sample> = (first..first + n as u64)
             .into_par_iter()
@@ -146,9 +175,10 @@ pub fn write_dataset(
                 s
             })
             .collect::<Result<_, _>>()?;
+        samples.iter().for_each(|s| stages.add(&s.timing));
         let file = shard_file_name(k);
         let path = out.join(&file);
-        let bytes = shard_bytes(&layout, k, &samples, &path)?;
+        let bytes = shard_bytes(&layout, codec, k, &samples, &path)?;
         write_atomic(&path, &bytes)?;
         let record = ShardRecord {
             shard: k,
@@ -156,6 +186,8 @@ pub fn write_dataset(
             first_sample: first,
             samples: n,
             cue_pairs: samples.iter().map(Sample::cue_count).sum(),
+            cue_samples: samples.iter().filter(|s| s.has_cue_true != 0).count(),
+            margin_truncated: samples.iter().filter(|s| s.margin_map.truncated).count(),
             bytes: bytes.len() as u64,
             sha256: sha256_hex(&bytes),
             fingerprint: fingerprint.clone(),
@@ -172,7 +204,43 @@ pub fn write_dataset(
         written += 1;
         written_samples += n as u64;
     }
-    let index = DatasetIndex::new(source.meta().clone(), plan.count, plan.shard_size, &records);
+    let wall_s = wall.elapsed().as_secs_f64();
+    let cpu_s = cpu0.zip(process_cpu_s()).map(|(a, b)| b - a);
+    let per = |v: f64| {
+        if written_samples > 0 {
+            v / written_samples as f64
+        } else {
+            0.0
+        }
+    };
+    let total_bytes: u64 = records.iter().map(|r| r.bytes).sum();
+    let run = RunFigures {
+        threads: rayon::current_num_threads(),
+        samples_made: written_samples,
+        wall_s,
+        samples_per_s: if written_samples > 0 {
+            written_samples as f64 / wall_s
+        } else {
+            0.0
+        },
+        cpu_s,
+        cpu_s_per_sample: cpu_s.filter(|_| written_samples > 0).map(per),
+        stage_s_per_sample: StageSeconds {
+            render: per(stages.render_s),
+            images: per(stages.images_s),
+            bev_truth: per(stages.bev_truth_s),
+            margin_map: per(stages.margin_map_s),
+            perturbations: per(stages.perturbations_s),
+        },
+        bytes_per_sample: total_bytes as f64 / plan.count as f64,
+    };
+    let index = DatasetIndex::new(
+        source.meta().clone(),
+        plan.count,
+        plan.shard_size,
+        &records,
+        run,
+    );
     let mut json = serde_json::to_vec_pretty(&index).unwrap_or_default();
     json.push(b'\n');
     write_atomic(&out.join(INDEX_FILE), &json)?;
@@ -181,27 +249,47 @@ pub fn write_dataset(
         written_shards: written,
         skipped_shards: skipped,
         written_samples,
+        redone,
     })
 }
 
-/// The record of shard `k` if it is complete and belongs to this plan and fingerprint.
+/// What a resumed run finds of shard `k`.
+enum ShardState {
+    /// Complete and made with this plan and fingerprint: kept.
+    Complete(ShardRecord),
+    /// No sidecar: never finished (or never started); made without comment.
+    Absent,
+    /// A sidecar, but the shard cannot be kept; the message names the file and says why.
+    Redo(String),
+}
+
+/// The state of shard `k` on disk. An I/O error other than a missing file (a shard that
+/// cannot be read) is an error naming the file, not a silent rewrite.
 fn complete_shard(
     out: &Path,
     k: usize,
     first: u64,
     n: usize,
     fingerprint: &str,
-) -> Option<ShardRecord> {
+) -> Result<ShardState, DatasetError> {
     let sidecar = out.join(sidecar_file_name(k));
-    let text = fs::read(&sidecar).ok()?;
+    let text = match fs::read(&sidecar) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(ShardState::Absent),
+        Err(e) => {
+            return Err(DatasetError::Read {
+                path: sidecar,
+                source: e,
+            });
+        }
+    };
     let record: ShardRecord = match serde_json::from_slice(&text) {
         Ok(r) => r,
         Err(e) => {
-            log::warn!(
-                "{}: unreadable sidecar ({e}); the shard will be rewritten",
+            return Ok(ShardState::Redo(format!(
+                "{}: unreadable sidecar ({e})",
                 sidecar.display()
-            );
-            return None;
+            )));
         }
     };
     let matches = record.shard == k
@@ -210,21 +298,38 @@ fn complete_shard(
         && record.samples == n
         && record.fingerprint == fingerprint;
     if !matches {
-        log::info!(
-            "{}: made with other settings; the shard will be rewritten",
+        return Ok(ShardState::Redo(format!(
+            "{}: made with other settings or another plan",
             sidecar.display()
-        );
-        return None;
+        )));
     }
-    let bytes = fs::read(out.join(&record.file)).ok()?;
-    if bytes.len() as u64 != record.bytes || sha256_hex(&bytes) != record.sha256 {
-        log::warn!(
-            "{}: does not match its sidecar; it will be rewritten",
-            record.file
-        );
-        return None;
+    let path = out.join(&record.file);
+    let bytes = match fs::read(&path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Ok(ShardState::Redo(format!(
+                "{}: missing (its sidecar {} says it was complete)",
+                path.display(),
+                sidecar_file_name(k)
+            )));
+        }
+        Err(e) => return Err(DatasetError::Read { path, source: e }),
+    };
+    if bytes.len() as u64 != record.bytes {
+        return Ok(ShardState::Redo(format!(
+            "{}: {} bytes, its sidecar says {} (truncated or overwritten)",
+            path.display(),
+            bytes.len(),
+            record.bytes
+        )));
     }
-    Some(record)
+    if sha256_hex(&bytes) != record.sha256 {
+        return Ok(ShardState::Redo(format!(
+            "{}: SHA-256 differs from its sidecar's (altered)",
+            path.display()
+        )));
+    }
+    Ok(ShardState::Complete(record))
 }
 
 /// Writes `bytes` to `path` through `path.tmp` and a rename.
@@ -250,7 +355,8 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::index::InputFile;
+    use crate::dataset::images::ImageCodec;
+    use crate::dataset::index::{InputFile, MirrorCheck};
     use crate::trajectory::{Perturbation, Split};
     use rand::Rng;
     use std::sync::atomic::{AtomicUsize, Ordering};
@@ -288,6 +394,19 @@ mod tests {
                 bev_truth_classes: vec![],
                 bev_truth_cell_m: 0.5,
                 perturbation: Perturbation::PAPER,
+                margin_range: serde_json::Value::Null,
+                lm_classes: vec![],
+                lm_shapes: vec![],
+                lm_dashes: vec![],
+                images: ImageCodec::Png,
+                mirror: MirrorCheck {
+                    allowed: false,
+                    pairs: vec![],
+                    reason: "test".into(),
+                    tol_px: 1.0,
+                    tol_m: 0.0,
+                    tol_rad: 0.0,
+                },
                 lateral_offset_m: 0.3,
                 native: false,
                 layout,
@@ -310,7 +429,7 @@ mod tests {
             self.calls.fetch_add(1, Ordering::Relaxed);
             let mut rng = sample_rng(self.meta.seed, index);
             let mut s = Sample::zeroed(&self.meta.layout, index);
-            s.images.iter_mut().for_each(|p| *p = rng.random());
+            s.images = vec![(0..12).map(|_| rng.random()).collect()];
             s.has_cue = vec![rng.random_range(0..2), 1];
             if index == 99 {
                 return Err(DatasetError::Sample {
@@ -322,15 +441,20 @@ mod tests {
         }
     }
 
+    /// Every file of the folder by name; `index.json` without its run figures (timings).
     fn read_all(dir: &Path) -> Vec<(String, Vec<u8>)> {
         let mut files: Vec<_> = fs::read_dir(dir)
             .unwrap()
             .map(|e| e.unwrap().path())
             .map(|p| {
-                (
-                    p.file_name().unwrap().to_string_lossy().into_owned(),
-                    fs::read(&p).unwrap(),
-                )
+                let name = p.file_name().unwrap().to_string_lossy().into_owned();
+                let mut bytes = fs::read(&p).unwrap();
+                if name == INDEX_FILE {
+                    let mut v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+                    v.as_object_mut().unwrap().remove("run");
+                    bytes = serde_json::to_vec(&v).unwrap();
+                }
+                (name, bytes)
             })
             .collect();
         files.sort();
@@ -376,6 +500,11 @@ mod tests {
         let r = write_dataset(&Fake::new(42), plan, a.path(), &NoProgress).unwrap();
         assert_eq!((r.written_shards, r.skipped_shards), (1, 2));
         assert_eq!(read_all(a.path()), first);
+        assert!(
+            r.redone[0].contains("shard-00001.safetensors"),
+            "{:?}",
+            r.redone
+        );
 
         // Another seed rewrites everything.
         let r = write_dataset(&Fake::new(43), plan, b.path(), &NoProgress).unwrap();
@@ -401,9 +530,76 @@ mod tests {
         let three = fs::read(a.path().join(shard_file_name(2))).unwrap();
         let st3 = safetensors::SafeTensors::deserialize(&three).unwrap();
         let img = |s: &safetensors::SafeTensors, i: usize| {
-            s.tensor("images").unwrap().data()[i * 12..(i + 1) * 12].to_vec()
+            s.tensor("images_png").unwrap().data()[i * 12..(i + 1) * 12].to_vec()
         };
         assert_eq!(img(&st, 6), img(&st3, 0));
+    }
+
+    #[test]
+    fn a_deleted_or_truncated_shard_is_named_and_remade_to_the_same_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        let plan = WritePlan {
+            count: 7,
+            shard_size: 3,
+        };
+        let r = write_dataset(&Fake::new(3), plan, dir.path(), &NoProgress).unwrap();
+        assert!(r.index.run.samples_made == 7 && r.index.run.samples_per_s > 0.0);
+        let first = read_all(dir.path());
+        fs::remove_file(dir.path().join(shard_file_name(0))).unwrap();
+        let two = dir.path().join(shard_file_name(2));
+        let bytes = fs::read(&two).unwrap();
+        fs::write(&two, &bytes[..bytes.len() - 5]).unwrap();
+        // A half-written temporary file of an interrupted run is simply overwritten.
+        fs::write(dir.path().join("shard-00001.safetensors.tmp"), b"half").unwrap();
+        let src = Fake::new(3);
+        let r = write_dataset(&src, plan, dir.path(), &NoProgress).unwrap();
+        assert_eq!((r.written_shards, r.skipped_shards), (2, 1));
+        assert_eq!(src.calls.load(Ordering::Relaxed), 4);
+        assert_eq!(r.redone.len(), 2, "{:?}", r.redone);
+        assert!(
+            r.redone[0].contains("shard-00000.safetensors") && r.redone[0].contains("missing"),
+            "{}",
+            r.redone[0]
+        );
+        assert!(
+            r.redone[1].contains("shard-00002.safetensors") && r.redone[1].contains("truncated"),
+            "{}",
+            r.redone[1]
+        );
+        fs::remove_file(dir.path().join("shard-00001.safetensors.tmp")).unwrap();
+        assert_eq!(read_all(dir.path()), first);
+    }
+
+    #[test]
+    fn an_unreadable_shard_is_an_error_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let plan = WritePlan {
+            count: 2,
+            shard_size: 2,
+        };
+        write_dataset(&Fake::new(3), plan, dir.path(), &NoProgress).unwrap();
+        // A folder where the shard should be: not missing, not a file, cannot be read.
+        let shard = dir.path().join(shard_file_name(0));
+        fs::remove_file(&shard).unwrap();
+        fs::create_dir(&shard).unwrap();
+        let err = write_dataset(&Fake::new(3), plan, dir.path(), &NoProgress).unwrap_err();
+        assert!(matches!(err, DatasetError::Read { .. }), "{err}");
+        assert!(err.to_string().contains("shard-00000.safetensors"), "{err}");
+    }
+
+    #[test]
+    fn process_cpu_time_is_read_and_grows() {
+        let Some(a) = process_cpu_s() else {
+            assert!(!Path::new("/proc/self/stat").exists());
+            return;
+        };
+        let mut x = 0u64;
+        let t = Instant::now();
+        while t.elapsed().as_millis() < 100 {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+        }
+        std::hint::black_box(x);
+        assert!(process_cpu_s().unwrap() >= a + 0.01);
     }
 
     #[test]
