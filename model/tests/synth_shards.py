@@ -48,7 +48,9 @@ def encode_image(rgb: np.ndarray, codec: str) -> bytes:
 
 def margin_map(g: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A few polylines of 1..3 runs and one pole, true frame, inside x +-33 m, y +-18 m."""
-    elements, runs, points = [], [], []
+    elements: list[list[int]] = []
+    runs: list[list[int]] = []
+    points: list[np.ndarray] = []
     for e in range(int(g.integers(2, 6))):
         first_run = len(runs)
         for _ in range(int(g.integers(1, 4))):
