@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use bevloc_sim::Split;
+use bevloc_sim::places::TownSplit;
 use clap::{Args, Parser, Subcommand};
 
 /// bevloc: visual semantic localisation on the edge (host tools).
@@ -191,8 +192,20 @@ pub struct RenderArgs {
 /// `bevloc dataset`.
 #[derive(Debug, Args)]
 pub struct DatasetArgs {
-    #[command(flatten)]
-    pub map: MapArg,
+    /// Lanelet2 map (.osm); repeatable. With several maps or with --towns, each place gives
+    /// a block of --per-place samples in turn.
+    #[arg(long, value_name = "PATH", required_unless_present = "towns")]
+    pub map: Vec<PathBuf>,
+    /// Procedural towns of this split (train: seeds 0.., val: seeds 2^40..), after the maps.
+    #[arg(long, value_enum)]
+    pub towns: Option<TownSet>,
+    /// Towns with --towns.
+    #[arg(long, default_value_t = 100)]
+    pub places: u64,
+    /// Samples per place with several places (default: --count / places, rounded up, so every
+    /// place is used once).
+    #[arg(long)]
+    pub per_place: Option<u64>,
     #[command(flatten)]
     pub rig: RigArg,
     /// Number of samples (true poses).
@@ -245,9 +258,9 @@ pub struct TownArgs {
     pub size: f64,
 }
 
-/// A split of the procedural towns, for `bevloc oracle`.
+/// A split of the procedural towns (`--towns`): train seeds 0.., val seeds 2^40.. .
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum OracleTowns {
+pub enum TownSet {
     Train,
     Val,
 }
@@ -260,7 +273,7 @@ pub struct OracleArgs {
     pub map: Vec<PathBuf>,
     /// Survey procedural towns of this split (train: seeds 0.., val: seeds 2^40..).
     #[arg(long, value_enum)]
-    pub towns: Option<OracleTowns>,
+    pub towns: Option<TownSet>,
     /// Towns to survey with --towns.
     #[arg(long, default_value_t = 20)]
     pub places: usize,
@@ -278,4 +291,19 @@ pub struct OracleArgs {
     /// Also write the report to this JSON file.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+}
+
+impl From<TownSet> for TownSplit {
+    fn from(t: TownSet) -> TownSplit {
+        match t {
+            TownSet::Train => TownSplit::Train,
+            TownSet::Val => TownSplit::Val,
+        }
+    }
+}
+
+impl TownSet {
+    pub fn key(self) -> &'static str {
+        TownSplit::from(self).key()
+    }
 }

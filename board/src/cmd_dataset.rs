@@ -3,7 +3,12 @@
 use std::time::Instant;
 
 use anyhow::Context;
-use bevloc_sim::dataset::{DatasetError, DatasetOptions, InputFile, Progress, SimSource};
+use std::sync::Arc;
+
+use bevloc_calib::Rig;
+use bevloc_sim::dataset::{
+    DatasetError, DatasetOptions, InputFile, Place, PlacesSource, Progress, SampleSource, SimSource,
+};
 use bevloc_sim::{WritePlan, write_dataset};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -39,9 +44,7 @@ pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
             .build_global()
             .context("cannot start the worker threads")?;
     }
-    let map = load_map(&args.map.map)?;
     let (rig, rig_path) = load_rig(args.rig.rig.as_deref())?;
-    let map_file = InputFile::from_path(&map.name, &args.map.map)?;
     let rig_file = InputFile::from_path(&rig.name, &rig_path)?;
     let options = DatasetOptions {
         seed: args.seed,
@@ -50,17 +53,16 @@ pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
         native: args.native,
         ..DatasetOptions::default()
     };
-    let source = match SimSource::new(&map, &rig, map_file, rig_file, options) {
-        Ok(s) => s,
-        // A rig the preprocessing does not fit, a split without lanes, a bad option: the
-        // inputs are at fault. Anything else (compiling the map) is not.
-        Err(
-            e @ (DatasetError::Preprocess { .. }
-            | DatasetError::Trajectory(_)
-            | DatasetError::BadOption { .. }),
-        ) => return Err(anyhow::Error::from(BadInput(e.to_string()))),
-        Err(e) => return Err(e).context("cannot set up the dataset"),
-    };
+    let source = source(args, &rig, rig_file, options).map_err(|e| match e {
+        // A rig the preprocessing does not fit, a split without lanes, a bad option, a town
+        // seed without a valid map: the inputs are at fault. Anything else (compiling the
+        // map) is not.
+        e @ (DatasetError::Preprocess { .. }
+        | DatasetError::Trajectory(_)
+        | DatasetError::BadOption { .. }
+        | DatasetError::Place { .. }) => anyhow::Error::from(BadInput(e.to_string())),
+        e => anyhow::Error::from(e).context("cannot set up the dataset"),
+    })?;
     let plan = WritePlan {
         count: args.count,
         shard_size: args.shard_size,
@@ -71,7 +73,7 @@ pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let start = Instant::now();
-    let report = write_dataset(&source, plan, &args.out, &Bar(bar.clone()))?;
+    let report = write_dataset(source.as_ref(), plan, &args.out, &Bar(bar.clone()))?;
     bar.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
     let i = &report.index;
@@ -124,4 +126,42 @@ pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// One map as one [`SimSource`]; several maps and/or towns as a [`PlacesSource`].
+fn source(
+    args: &DatasetArgs,
+    rig: &Rig,
+    rig_file: InputFile,
+    options: DatasetOptions,
+) -> Result<Box<dyn SampleSource>, DatasetError> {
+    let mut places = Vec::new();
+    for path in &args.map {
+        let map = load_map(path).map_err(|e| DatasetError::Place {
+            place: path.display().to_string(),
+            message: format!("{e:#}"),
+        })?;
+        let file = InputFile::from_path(&map.name, path)?;
+        places.push(Place::Map {
+            map: Arc::new(map),
+            file,
+        });
+    }
+    if let Some(towns) = args.towns {
+        places.extend(Place::towns(towns.into(), args.places));
+    }
+    if let ([Place::Map { map, file }], None) = (places.as_slice(), args.towns) {
+        return Ok(Box::new(SimSource::new(
+            map,
+            rig,
+            file.clone(),
+            rig_file,
+            options,
+        )?));
+    }
+    let n = places.len().max(1) as u64;
+    let per_place = args.per_place.unwrap_or(args.count.div_ceil(n));
+    Ok(Box::new(PlacesSource::new(
+        places, per_place, rig, rig_file, options,
+    )?))
 }

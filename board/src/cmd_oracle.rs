@@ -12,7 +12,7 @@ use bevloc_sim::oracle::{
 use bevloc_sim::places::TownSplit;
 use bevloc_sim::{Split, TownOptions, generate_town, sim_world};
 
-use crate::cli::{OracleArgs, OracleTowns};
+use crate::cli::OracleArgs;
 use crate::inputs::{BadInput, load_map, load_rig};
 
 /// Surveys the places, prints the report as one JSON object and a markdown row.
@@ -123,19 +123,4 @@ fn markdown_row(r: &SplitReport) -> String {
         lon("dash_end"),
         lon("none"),
     )
-}
-
-impl From<OracleTowns> for TownSplit {
-    fn from(t: OracleTowns) -> TownSplit {
-        match t {
-            OracleTowns::Train => TownSplit::Train,
-            OracleTowns::Val => TownSplit::Val,
-        }
-    }
-}
-
-impl OracleTowns {
-    fn key(self) -> &'static str {
-        TownSplit::from(self).key()
-    }
 }

@@ -14,6 +14,7 @@ mod error;
 mod images;
 mod index;
 mod layout;
+mod places;
 mod sample;
 mod shard;
 mod source;
@@ -29,6 +30,7 @@ pub use layout::{
     BEV_TRUTH_CELL_M, LM_ELEMENT_COLS, LM_RUN_COLS, MAP_ATTRS, MAP_ELEMENTS, MAP_VECTORS,
     SampleLayout,
 };
+pub use places::{Place, PlacesMeta, PlacesSource};
 pub use sample::{MarginMap, Sample, StageTimes};
 pub use shard::{
     SHARD_FORMAT_VERSION, SHARD_METADATA_KEY, ShardRecord, sha256_hex, shard_bytes,

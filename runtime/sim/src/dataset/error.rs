@@ -75,4 +75,8 @@ pub enum DatasetError {
         camera: String,
         source: bevloc_preprocess::PreprocessError,
     },
+    /// A place of a multi-place dataset cannot be built (a town seed without a valid map, a
+    /// map without lanes).
+    #[error("place {place}: {message}")]
+    Place { place: String, message: String },
 }

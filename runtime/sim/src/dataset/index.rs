@@ -87,6 +87,10 @@ pub struct DatasetMeta {
     pub native: bool,
     /// Tensor sizes.
     pub layout: SampleLayout,
+    /// The places of a multi-place dataset (towns, several maps); absent for one map, whose
+    /// file is `map`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub places: Option<super::places::PlacesMeta>,
 }
 
 impl DatasetMeta {

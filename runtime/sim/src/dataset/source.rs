@@ -223,6 +223,7 @@ impl SimSource {
             lateral_offset_m: options.lateral_offset_m,
             native: options.native,
             layout,
+            places: None,
         };
         Ok(SimSource {
             options,

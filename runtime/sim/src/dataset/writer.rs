@@ -410,6 +410,7 @@ mod tests {
                 lateral_offset_m: 0.3,
                 native: false,
                 layout,
+                places: None,
             };
             Fake {
                 meta,
