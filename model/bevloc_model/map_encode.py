@@ -321,10 +321,11 @@ def reframe_cs(
     present = np.flatnonzero(e_runs > 0)
     dropped = 0
     if len(present) > MAX_QUERY_ELEMENTS or o_count.sum() > MAX_QUERY_POINTS or len(o_src) > MAX_QUERY_RUNS:
-        fit, n_r, n_p = [], 0, 0
+        fit: list[int] = []
+        n_r, n_p = 0, 0
         for e in present:
             if len(fit) < MAX_QUERY_ELEMENTS and n_r + e_runs[e] <= MAX_QUERY_RUNS and n_p + e_points[e] <= MAX_QUERY_POINTS:
-                fit.append(e)
+                fit.append(int(e))
                 n_r += int(e_runs[e])
                 n_p += int(e_points[e])
             else:
