@@ -37,7 +37,7 @@ pub fn run(args: &OracleArgs) -> anyhow::Result<()> {
             args.seed.wrapping_add(i as u64),
         )
         .with_context(|| format!("survey of {}", map.name))?;
-        log::info!(
+        log::debug!(
             "{} ({}/{}): {:.2} km of lanes, {} poses",
             map.name,
             i + 1,

@@ -1,7 +1,7 @@
 //! The brute-force oracle: how well could *any* method localize from what the cameras see?
 //!
 //! Before blaming the network, measure the data. For one true pose, the observation is the
-//! renderer's ground truth (`Scene::ground_class`) on a fine grid of the BEV range in the true
+//! renderer's ground truth (`Scene::ground_class`: paint and curb tops) on a fine grid of the BEV range in the true
 //! vehicle frame, kept only where some camera resolves the ground at
 //! [`MIN_PX_PER_M`] or better ([`Visibility`]). The oracle then slides the map over every
 //! hypothesis of a (Δx, Δy, Δψ) grid spanning the initial-pose deviation and counts the painted
@@ -16,8 +16,8 @@
 //!
 //! What it leaves out, so the figures are a ceiling, not a forecast: image noise, wear, dropped
 //! paint, occlusion by vehicles and buildings (the plain look), poles and other uprights (they
-//! are counted as cues in view, but only ground paint is matched), and the network's own
-//! resolution.
+//! are counted as cues in view, but only paint and curbs are matched), road edges without a
+//! curb, and the network's own resolution.
 
 pub mod cues;
 pub mod survey;
@@ -100,12 +100,16 @@ impl OracleTolerance {
     };
 }
 
-/// A painted class as a small code, 0 for no paint.
+/// A matched class as a small code, 0 for none: the paint and the curb tops, the ground classes
+/// that are map elements the network is given (dividers, stop lines, crossings, curbstones).
+/// The asphalt's edge without a curb (a `road_border`) is visible too but not matched: it would
+/// put every road cell into the score.
 fn paint_code(c: GroundClass) -> u8 {
     match c {
         GroundClass::LaneMarking => 1,
         GroundClass::StopLine => 2,
         GroundClass::Crossing => 3,
+        GroundClass::Curb => 4,
         _ => 0,
     }
 }
