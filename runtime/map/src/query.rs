@@ -27,8 +27,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::compiled::CompiledMap;
 use crate::element::{DashPhase, ElementClass, Shape};
-#[cfg(doc)]
-use crate::query::reframe::margin_range;
 
 // ---- Capacities -----------------------------------------------------------------------------
 //
