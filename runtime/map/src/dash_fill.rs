@@ -152,7 +152,7 @@ pub fn with_unmapped_dashes_mapped(map: &HdMap, pattern: &DashPattern) -> HdMap 
         };
         let mut dashes = Vec::new();
         for part in &e.parts {
-            let line = clean(part);
+            let line = clean_polyline(part);
             let s = arc_lengths(&line);
             let length = s.last().copied().unwrap_or(0.0);
             for span in pattern.painted_spans(phase, length) {
@@ -218,9 +218,9 @@ impl PointKeys {
     }
 }
 
-/// Finite points with consecutive duplicates removed (the renderer's cleaning, so that arc
-/// lengths agree with the paint).
-fn clean(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
+/// Finite points with consecutive duplicates (closer than 0.1 mm) removed: the cleaning the
+/// renderer applies to every polyline, so that arc lengths here agree with the paint.
+pub fn clean_polyline(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
     let mut out: Vec<Point2<f64>> = Vec::with_capacity(points.len());
     for p in points {
         if !(p.x.is_finite() && p.y.is_finite()) {

@@ -6,14 +6,19 @@ use super::*;
 use crate::dataset::model_camera;
 use crate::scene::test_maps::straight_road;
 
-fn oracle() -> Oracle {
+/// The shipped rig's cameras at model input.
+fn visibility() -> Visibility {
     let rig = Rig::default_six();
     let cams = rig
         .cameras
         .iter()
         .map(|c| model_camera(c, &PreprocessSpec::EDGE_1600X900))
         .collect();
-    Oracle::new(&Visibility::new(cams), OracleSearch::PAPER)
+    Visibility::new(cams)
+}
+
+fn oracle() -> Oracle {
+    Oracle::new(&visibility(), OracleSearch::PAPER)
 }
 
 fn eastbound(x: f64) -> Isometry2<f64> {
@@ -22,13 +27,7 @@ fn eastbound(x: f64) -> Isometry2<f64> {
 
 #[test]
 fn visibility_is_fine_near_and_coarse_far() {
-    let rig = Rig::default_six();
-    let cams = rig
-        .cameras
-        .iter()
-        .map(|c| model_camera(c, &PreprocessSpec::EDGE_1600X900))
-        .collect();
-    let vis = Visibility::new(cams);
+    let vis = visibility();
     // Beside the car the side cameras resolve the ground; 25 m ahead the front
     // camera's depth direction is far coarser than 3 px/m.
     assert!(vis.px_per_m(&Point2::new(0.0, 8.0)) > 6.0);

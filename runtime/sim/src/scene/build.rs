@@ -12,6 +12,7 @@
 //!
 //! Crosswalk lanelets are paved like roads; walkways are sidewalk.
 
+use bevloc_map::dash_fill::clean_polyline;
 use bevloc_map::{
     BoundaryKind, DashPattern, DashPhase, ElementClass, HdMap, LaneletKind, MapElement,
     Shape as MapShape,
@@ -94,8 +95,8 @@ pub(crate) fn build(map: &HdMap, origin: [f64; 2]) -> Parts {
     let mut walks: Vec<LaneletShape> = Vec::new();
     let mut roads: Vec<LaneletShape> = Vec::new();
     for lanelet in &map.lanelets {
-        let left = clean(&lanelet.left);
-        let right = clean(&lanelet.right);
+        let left = clean_polyline(&lanelet.left);
+        let right = clean_polyline(&lanelet.right);
         if left.len() < 2 || right.len() < 2 {
             continue;
         }
@@ -159,7 +160,7 @@ pub(crate) fn build(map: &HdMap, origin: [f64; 2]) -> Parts {
                         ItemKind::PaintSegment,
                         GroundClass::StopLine,
                         index,
-                        &clean(p),
+                        &clean_polyline(p),
                         hw,
                         e.ends_are_real,
                         &to,
@@ -197,7 +198,7 @@ pub(crate) fn build(map: &HdMap, origin: [f64; 2]) -> Parts {
                             ItemKind::PaintSegment,
                             GroundClass::Crossing,
                             index,
-                            &clean(p),
+                            &clean_polyline(p),
                             hw,
                             e.ends_are_real,
                             &to,
@@ -234,7 +235,7 @@ fn add_divider(parts: &mut Parts, e: &MapElement, index: u32, to: &impl Fn(&Poin
             ItemKind::PaintSegment,
             GroundClass::LaneMarking,
             index,
-            &clean(p),
+            &clean_polyline(p),
             hw,
             real_ends,
             to,
@@ -249,7 +250,7 @@ fn add_boundary(parts: &mut Parts, e: &MapElement, index: u32, to: &impl Fn(&Poi
         BoundaryKind::CurbLow | BoundaryKind::CurbHigh => {
             let hw = width_or(e.width_m, 0.1, 1.0, 0.2) * 0.5;
             for p in &e.parts {
-                let pts = clean(p);
+                let pts = clean_polyline(p);
                 add_run(
                     &mut parts.ground,
                     ItemKind::CurbSegment,
@@ -283,7 +284,7 @@ fn add_boundary(parts: &mut Parts, e: &MapElement, index: u32, to: &impl Fn(&Poi
             };
             let h = width_or(e.height_m, 0.3, 6.0, default_h);
             for p in &e.parts {
-                let pts: Vec<V2> = clean(p).iter().map(to).collect();
+                let pts: Vec<V2> = clean_polyline(p).iter().map(to).collect();
                 for w in pts.windows(2) {
                     let (a, b) = (w[0], w[1]);
                     let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
@@ -311,7 +312,7 @@ fn add_boundary(parts: &mut Parts, e: &MapElement, index: u32, to: &impl Fn(&Poi
 }
 
 fn add_pole(parts: &mut Parts, e: &MapElement, index: u32, to: &impl Fn(&Point2<f64>) -> V2) {
-    let pts: Vec<Point2<f64>> = e.parts.iter().flat_map(|p| clean(p)).collect();
+    let pts: Vec<Point2<f64>> = e.parts.iter().flat_map(|p| clean_polyline(p)).collect();
     if pts.is_empty() {
         return;
     }
@@ -535,24 +536,9 @@ pub(crate) fn triangulate(ring: &[Point2<f64>]) -> Vec<[Point2<f64>; 3]> {
         .collect()
 }
 
-/// Finite points with consecutive duplicates removed.
-fn clean(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
-    let mut out: Vec<Point2<f64>> = Vec::with_capacity(points.len());
-    for p in points {
-        if !(p.x.is_finite() && p.y.is_finite()) {
-            continue;
-        }
-        if out.last().is_some_and(|q| (p - q).norm() < 1e-4) {
-            continue;
-        }
-        out.push(*p);
-    }
-    out
-}
-
 /// [`clean`], and the closing point dropped if repeated.
 fn clean_ring(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
-    let mut r = clean(points);
+    let mut r = clean_polyline(points);
     while r.len() > 1 && (r[0] - r[r.len() - 1]).norm() < 1e-4 {
         r.pop();
     }
@@ -705,7 +691,7 @@ mod tests {
             p(1.0, 0.0),
             p(0.0, 0.0),
         ];
-        assert_eq!(clean(&pts).len(), 3);
+        assert_eq!(clean_polyline(&pts).len(), 3);
         assert_eq!(clean_ring(&pts).len(), 2);
     }
 
