@@ -308,7 +308,7 @@ fn bundled_maps_have_no_unmapped_dashes_left() {
         for e in raw.elements.iter().filter(is_unmapped) {
             lines += 1;
             for part in &e.parts {
-                let spans = pat.painted_spans(pat.phase_m(e.id), length(&clean(part)));
+                let spans = pat.painted_spans(pat.phase_m(e.id), length(&clean_polyline(part)));
                 expected += spans.iter().map(|s| s.s1 - s.s0).sum::<f64>();
             }
         }
