@@ -4,7 +4,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use bevloc_capture::{FrameSet, FrameSource};
-use bevloc_runtime::{SimOptions, SimPath, SimSource, Status, error_in_vehicle, from_xyyaw};
+use bevloc_runtime::{
+    SimOptions, SimPath, SimSource, Status, error_in_vehicle, from_xyyaw, to_xyyaw,
+};
 use bevloc_sim::Perturbation;
 use serde_json::json;
 
@@ -18,6 +20,45 @@ struct Track {
     errs: Vec<[f64; 3]>,
     latency_ms: Vec<f64>,
     status: [usize; 3],
+    coverage: Coverage,
+}
+
+/// How well the network's per-frame sigma covers its errors: per axis, the frames whose
+/// |error| is at most one sigma. The error is `delta` against the true `init_from_true`, axis
+/// by axis in the initial vehicle frame, the frame the sigma is given in (not the true
+/// vehicle frame of the MAE columns). A calibrated sigma covers about 0.683 of the frames.
+#[derive(Debug, Default)]
+struct Coverage {
+    /// Frames whose estimate carried a sigma.
+    frames: usize,
+    /// Of those, per axis (x m, y m, yaw rad): |error| <= sigma.
+    within: [usize; 3],
+}
+
+impl Coverage {
+    fn add(&mut self, delta: [f64; 3], true_delta: [f64; 3], sigma: [f64; 3]) {
+        use std::f64::consts::{PI, TAU};
+        self.frames += 1;
+        for k in 0..3 {
+            let mut e = delta[k] - true_delta[k];
+            if k == 2 {
+                // Both yaws are in (-pi, pi]: their difference is wrapped back into it.
+                e = (e + PI).rem_euclid(TAU) - PI;
+            }
+            if e.abs() <= sigma[k] {
+                self.within[k] += 1;
+            }
+        }
+    }
+
+    /// The fractions per axis; `None` when no estimate carried a sigma (a bundle whose head
+    /// has no sigma output), so such a model's report is unchanged.
+    fn json(&self) -> Option<serde_json::Value> {
+        (self.frames > 0).then(|| {
+            let f = |k: usize| self.within[k] as f64 / self.frames as f64;
+            json!({"longitudinal": f(0), "lateral": f(1), "yaw": f(2), "frames": self.frames})
+        })
+    }
 }
 
 fn summary(errs: &[[f64; 3]]) -> (serde_json::Value, serde_json::Value) {
@@ -60,6 +101,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             errs: Vec::new(),
             latency_ms: Vec::new(),
             status: [0; 3],
+            coverage: Coverage::default(),
         });
         locs.push(localizer(&b, &rig, &map, source.streams(), args.threads)?);
     }
@@ -73,6 +115,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         };
         let (init, truth) = (from_xyyaw(init), from_xyyaw(truth));
         initial_errs.push(error_in_vehicle(&init, &truth));
+        // What the network should have found: `init_from_true`, the frame of its sigma.
+        let true_delta = to_xyyaw(&(init.inverse() * truth));
         for (loc, t) in locs.iter_mut().zip(&mut tracks) {
             let est = loc
                 .step(&set, &init)
@@ -82,6 +126,9 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
                 &truth,
             ));
             t.latency_ms.push(est.latency.total_ms);
+            if let Some(sigma) = est.sigma {
+                t.coverage.add(est.delta, true_delta, sigma);
+            }
             t.status[match est.status {
                 Status::Ok => 0,
                 Status::Degraded => 1,
@@ -122,15 +169,40 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         let (m, p) = summary(&t.errs);
         let (l50, l99) = (quantile(&t.latency_ms, 0.5), quantile(&t.latency_ms, 0.99));
         row(&t.name, &m, &p, Some((l50, l99)));
-        models.push(json!({
+        let mut model = json!({
             "variant": t.name, "mae": m, "p90": p,
             "latency_ms": {"p50": l50, "p99": l99},
             "status": {"ok": t.status[0], "degraded": t.status[1], "unconstrained": t.status[2]},
-        }));
+        });
+        if let Some(c) = t.coverage.json() {
+            model["sigma_coverage"] = c;
+        }
+        models.push(model);
+    }
+    // Only for models whose head gives a sigma: the report of the others is as it was.
+    let covered: Vec<_> = tracks
+        .iter()
+        .filter_map(|t| Some((&t.name, t.coverage.json()?)))
+        .collect();
+    if !covered.is_empty() {
+        println!(
+            "\n| one-sigma coverage (0.683: calibrated) | longitudinal | lateral | yaw | frames |"
+        );
+        println!("|---|---|---|---|---|");
+        for (name, c) in &covered {
+            let f = |k: &str| c[k].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "| {name} | {:.3} | {:.3} | {:.3} | {} |",
+                f("longitudinal"),
+                f("lateral"),
+                f("yaw"),
+                c["frames"]
+            );
+        }
     }
     if let Some(path) = &args.json {
         let first = &models[0];
-        let out = json!({
+        let mut out = json!({
             "frames": i, "seed": args.seed, "map": map.name, "threads": args.threads,
             "command": std::env::args().collect::<Vec<_>>().join(" "),
             "mae": first["mae"], "p90": first["p90"], "latency_ms": first["latency_ms"],
@@ -138,6 +210,9 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             "initial_mae": init_mae, "initial_p90": init_p90,
             "models": models,
         });
+        if let Some(c) = first.get("sigma_coverage") {
+            out["sigma_coverage"] = c.clone();
+        }
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)
                 .with_context(|| format!("cannot create {}", dir.display()))?;
@@ -201,4 +276,25 @@ fn cdf_png(path: &Path, curves: &[Curve<'_>]) -> anyhow::Result<()> {
     }
     img.save(path)
         .with_context(|| format!("cannot write {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn coverage_counts_errors_within_one_sigma_per_axis() {
+        let mut c = Coverage::default();
+        assert_eq!(c.json(), None, "no sigma, no coverage");
+        let sigma = [0.5, 0.2, 0.1];
+        // Within on x and yaw, outside on y.
+        c.add([1.0, 0.0, 0.0], [1.4, 0.3, 0.005], sigma);
+        // Outside on x; y exactly at one sigma counts as within; yaw across +-pi is close.
+        c.add([0.0, 0.2, 3.1], [0.6, 0.0, -3.1], sigma);
+        let v = c.json().unwrap();
+        assert_eq!(v["frames"], 2);
+        assert_eq!(v["longitudinal"], 0.5);
+        assert_eq!(v["lateral"], 0.5);
+        assert_eq!(v["yaw"], 1.0);
+    }
 }

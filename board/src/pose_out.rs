@@ -127,8 +127,13 @@ pub const UNOBSERVED_VARIANCE: f64 = 1e6;
 /// The 6x6 covariance of a pose at `yaw` whose errors have the vehicle-frame sigmas `s`: the
 /// longitudinal/lateral block rotated into the map frame.
 pub fn covariance(s: &Sigma, yaw: f64) -> [f64; 36] {
+    covariance_of([s.longitudinal_m, s.lateral_m, s.yaw_deg.to_radians()], yaw)
+}
+
+/// [`covariance`] from one-sigmas (x m, y m, yaw rad) in a vehicle frame at `yaw`.
+pub fn covariance_of(s: [f64; 3], yaw: f64) -> [f64; 36] {
     let (sin, cos) = yaw.sin_cos();
-    let (a, b) = (s.longitudinal_m.powi(2), s.lateral_m.powi(2));
+    let (a, b) = (s[0].powi(2), s[1].powi(2));
     let mut c = [0.0; 36];
     c[0] = cos * cos * a + sin * sin * b; // xx
     c[1] = cos * sin * (a - b); // xy
@@ -137,8 +142,24 @@ pub fn covariance(s: &Sigma, yaw: f64) -> [f64; 36] {
     c[14] = UNOBSERVED_VARIANCE;
     c[21] = UNOBSERVED_VARIANCE;
     c[28] = UNOBSERVED_VARIANCE;
-    c[35] = s.yaw_deg.to_radians().powi(2);
+    c[35] = s[2].powi(2);
     c
+}
+
+/// The covariance of a localized set that started from `initial` (x, y, yaw rad).
+///
+/// A refined pose takes the network's own per-frame sigma when the bundle's head gives one;
+/// it is the sigma of `delta`, which is expressed in the initial vehicle frame, so its x/y
+/// block turns with the initial yaw (refined position = initial position + R(initial yaw)
+/// delta). Without it, the profile's `output.sigma`, constants measured in the true vehicle
+/// frame, turn with the refined yaw. An unconstrained pose is the initial one passed through:
+/// it has the initial pose's error (`output.initial_sigma`).
+pub fn pose_covariance(out: &OutputProfile, initial: [f64; 3], est: &PoseEstimate) -> [f64; 36] {
+    match (est.status, est.sigma) {
+        (Status::Unconstrained, _) => covariance(&out.initial_sigma, est.yaw),
+        (Status::Ok | Status::Degraded, Some(s)) => covariance_of(s, initial[2]),
+        (Status::Ok | Status::Degraded, None) => covariance(&out.sigma, est.yaw),
+    }
 }
 
 /// The record of a localized set. `initial` is the pose it started from.
@@ -149,12 +170,7 @@ pub fn pose_record<'a>(
     est: &'a PoseEstimate,
     cov: &'a mut [f64; 36],
 ) -> Record<'a> {
-    // An unconstrained pose is the initial one passed through: it has the initial pose's error.
-    let sigma = match est.status {
-        Status::Unconstrained => &out.initial_sigma,
-        Status::Ok | Status::Degraded => &out.sigma,
-    };
-    *cov = covariance(sigma, est.yaw);
+    *cov = pose_covariance(out, initial, est);
     let half = est.yaw / 2.0;
     Record {
         header: Header {
@@ -338,6 +354,7 @@ mod tests {
             y: 2.0,
             yaw: std::f64::consts::PI,
             delta: [0.1, 0.2, 0.0],
+            sigma: None,
             status: Status::Degraded,
             missing_cameras: heapless::Vec::from_slice(&[4]).unwrap(),
             map_elements: 12,
@@ -358,5 +375,53 @@ mod tests {
         assert!(v.get("pose").is_none());
         assert_eq!(v["bevloc"]["status"], "stale_initial");
         assert_eq!(v["bevloc"]["initial_age_ms"], 300.0);
+    }
+
+    #[test]
+    fn the_networks_sigma_gives_the_covariance_when_there_is_one() {
+        let out = OutputProfile::default();
+        // Started facing north; refined 0.05 rad further left.
+        let initial = [5.0, 6.0, std::f64::consts::FRAC_PI_2];
+        let mut est = PoseEstimate {
+            stamp_ns: 0,
+            x: 5.5,
+            y: 6.5,
+            yaw: initial[2] + 0.05,
+            delta: [0.5, 0.5, 0.05],
+            sigma: Some([2.0, 1.0, 0.1]),
+            status: Status::Ok,
+            missing_cameras: heapless::Vec::new(),
+            map_elements: 12,
+            latency: Latency::default(),
+        };
+        for status in [Status::Ok, Status::Degraded] {
+            est.status = status;
+            let c = pose_covariance(&out, initial, &est);
+            // Facing north, the initial frame's x (sigma 2 m) is map y, its y (1 m) map x.
+            assert!(
+                (c[0] - 1.0).abs() < 1e-12 && (c[7] - 4.0).abs() < 1e-12,
+                "{c:?}"
+            );
+            // Turned by the initial yaw (the frame of delta), not the refined one: no xy term.
+            assert!(c[1].abs() < 1e-12 && c[1] == c[6]);
+            assert!((c[35] - 0.01).abs() < 1e-15);
+            assert_eq!(c[14], UNOBSERVED_VARIANCE);
+            let mut cov = [0.0; 36];
+            let r = pose_record(&out, 1, initial, &est, &mut cov);
+            assert_eq!(r.pose.unwrap().covariance, &c[..]);
+        }
+        // No sigma from the network: the profile's constants, as before.
+        est.sigma = None;
+        assert_eq!(
+            pose_covariance(&out, initial, &est),
+            covariance(&out.sigma, est.yaw)
+        );
+        // Unconstrained: the initial pose's error, whatever the estimate carries.
+        est.status = Status::Unconstrained;
+        est.sigma = Some([2.0, 1.0, 0.1]);
+        assert_eq!(
+            pose_covariance(&out, initial, &est),
+            covariance(&out.initial_sigma, est.yaw)
+        );
     }
 }

@@ -97,7 +97,9 @@ pub struct OutputProfile {
     pub sink: SinkProfile,
     /// The ROS frame id of the output poses.
     pub frame_id: String,
-    /// One-sigma error of a refined pose in the vehicle frame, for the covariance.
+    /// One-sigma error of a refined pose in the vehicle frame, for the covariance when the
+    /// bundle's head has no sigma output: the fallback. A head that outputs `sigma` gives the
+    /// covariance of a refined pose per frame instead (`pose_out::pose_covariance`).
     pub sigma: Sigma,
     /// One-sigma error of the initial pose, the covariance of an unconstrained pose.
     pub initial_sigma: Sigma,

@@ -186,6 +186,28 @@ class AuxConfig:
 
 
 @dataclass(frozen=True)
+class MatchingConfig:
+    """The matching-volume pose head (:mod:`bevloc_model.network.matching`).
+
+    Hypotheses: ``yaw_steps`` yaws over +-``target_range[2]`` and every whole BEV-cell shift
+    within +-``target_range[0]`` (x) and +-``target_range[1]`` (y). The map is splatted with a
+    Gaussian of ``splat_sigma_m`` into ``raster channels`` (boundary, divider, stop line and
+    crossing, pole, dash and line ends) on the BEV grid widened by the shift range; both sides
+    become ``feat_dim``-channel features through the ``bev_channels`` / ``map_channels``
+    conv3x3 stacks; the pose is the posterior mean within +-``window`` cells of the peak.
+    """
+
+    # D = 8 and one 16-wide layer per side: the widest that trains at ~10 samples/s on the two
+    # CPU cores (fwd + bwd of a batch of 16 scale with B x yaws x D x cells).
+    feat_dim: int = 8
+    bev_channels: tuple[int, ...] = (16,)
+    map_channels: tuple[int, ...] = (16,)
+    yaw_steps: int = 9
+    splat_sigma_m: float = 0.3
+    window: int = 1
+
+
+@dataclass(frozen=True)
 class ModelConfig:
     """The whole network. ``target_range`` = (dx m, dy m, dyaw deg): the network's raw output
     is in units of these ranges, and ``delta = raw * range`` (yaw converted to radians), so the
@@ -201,6 +223,10 @@ class ModelConfig:
     map_encoder: MapEncoderConfig = field(default_factory=MapEncoderConfig)
     pose_decoder: PoseDecoderConfig = field(default_factory=PoseDecoderConfig)
     aux: AuxConfig = field(default_factory=AuxConfig)
+    # "regression": the paper's transformer and pose decoder; "matching": a matching volume
+    # over (yaw, x, y) hypotheses (MatchingConfig), trained on the likelihood of the true cell.
+    pose_head: str = "regression"
+    matching: MatchingConfig = field(default_factory=MatchingConfig)
     map_elements: int = 32
     map_vectors: int = 128
     map_attrs: int = 8
@@ -475,6 +501,18 @@ def validate_model_config(cfg: ModelConfig, source: str) -> None:
     _ = (cfg.bev.rows, cfg.bev.cols, cfg.topview.rows, cfg.topview.cols)
     if any(v <= 0 for v in cfg.target_range):
         fail("target_range values must be positive")
+    if cfg.pose_head not in ("regression", "matching"):
+        fail(f"pose_head: '{cfg.pose_head}' is not one of regression, matching")
+    mc = cfg.matching
+    if cfg.pose_head == "matching":
+        for axis, half in (("x", cfg.target_range[0]), ("y", cfg.target_range[1])):
+            n = half / cfg.bev.cell_m
+            if abs(n - round(n)) > 1e-9:
+                fail(f"matching: target_range {axis} {half} m is not a whole number of {cfg.bev.cell_m} m BEV cells")
+        if mc.yaw_steps < 2 or mc.yaw_steps % 2 == 0:
+            fail("matching.yaw_steps must be odd and >= 3 (a hypothesis at zero yaw)")
+        if mc.feat_dim <= 0 or mc.splat_sigma_m <= 0 or mc.window < 0:
+            fail("matching.feat_dim and splat_sigma_m must be positive, window >= 0")
 
 
 def validate_train_config(cfg: TrainConfig, source: str) -> None:

@@ -80,16 +80,37 @@ def lane_centre_prior(m: np.ndarray, vm: np.ndarray) -> np.ndarray:
 
 
 def _onnx_predict(pair: OnnxPair, view: PairView, spec: WarpSpec, progress: Callable[[int], None]) -> dict[str, np.ndarray]:
-    preds, targets, cues = [], [], []
+    preds, sigmas, targets, cues = [], [], [], []
+    with_sigma = pair.has_sigma()
     for j in range(len(view)):
         it = {k: v.numpy() for k, v in view[j].items()}
         t = warp_tables_numpy(it["vehicle_from_camera"], spec)
-        preds.append(pair.delta(pair.head_feeds(pair.features(it["images"]), t, it["map"], it["element_mask"],
-                                                it["vector_mask"])))
+        feeds = pair.head_feeds(pair.features(it["images"]), t, it["map"], it["element_mask"], it["vector_mask"])
+        if with_sigma:
+            d, sg = pair.head.run(["delta", "sigma"], feeds)
+            preds.append(d[0])
+            sigmas.append(sg[0])
+        else:
+            preds.append(pair.delta(feeds))
         targets.append(it["target"])
         cues.append(np.asarray(it["has_cue"]).reshape(-1))
         progress(j)
-    return {"delta": np.stack(preds), "target": np.stack(targets), "has_cue": np.concatenate(cues)}
+    out = {"delta": np.stack(preds), "target": np.stack(targets), "has_cue": np.concatenate(cues)}
+    if with_sigma:
+        out["sigma"] = np.stack(sigmas)
+    return out
+
+
+def sigma_coverage(delta: np.ndarray, sigma: np.ndarray, target: np.ndarray) -> dict[str, float]:
+    """Per axis, the fraction of pairs whose |error| is within the network's one sigma (0.683
+    when calibrated), and the median sigma (x m, y m, yaw deg). Errors as the network's output
+    axes (initial frame; within 2 deg of the true frame's)."""
+    err = np.abs(delta - target)
+    out: dict[str, float] = {}
+    for j, a in enumerate(("lon", "lat", "yaw")):
+        out[f"{a}_within_1sigma"] = float((err[:, j] <= sigma[:, j]).mean())
+        out[f"{a}_median_sigma"] = float(np.median(sigma[:, j]) * (180 / math.pi if a == "yaw" else 1.0))
+    return out
 
 
 def markdown(res: dict[str, Any]) -> str:
@@ -108,6 +129,16 @@ def markdown(res: dict[str, Any]) -> str:
     for key, name in (("cue", "longitudinal cue in range"), ("no_cue", "no cue in range")):
         r, i = res[f"refined_{key}"], res[f"initial_{key}"]
         out.append(f"| {name} | {int(r['n'])} | {r['lon_mae']:.3f} | {r['lon_p90']:.3f} | {i['lon_mae']:.3f} |")
+    if "sigma" in res:
+        out += ["", "| network sigma | pairs | lon within 1 sigma | lat within 1 sigma | yaw within 1 sigma | "
+                "median sigma lon (m) | lat (m) | yaw (deg) |", "|---|---|---|---|---|---|---|---|"]
+        for key, name in (("sigma", "all"), ("sigma_cue", "longitudinal cue in range"), ("sigma_no_cue", "no cue in range")):
+            if key in res:
+                s = res[key]
+                n = res["pairs"] if key == "sigma" else int(res["refined_" + key[6:]]["n"])
+                out.append(f"| {name} | {n} | {s['lon_within_1sigma']:.2f} | {s['lat_within_1sigma']:.2f} | "
+                           f"{s['yaw_within_1sigma']:.2f} | {s['lon_median_sigma']:.3f} | {s['lat_median_sigma']:.3f} | "
+                           f"{s['yaw_median_sigma']:.3f} |")
     return "\n".join(out) + "\n"
 
 
@@ -191,6 +222,12 @@ def main(argv: list[str] | None = None) -> int:
     res: dict[str, Any] = {"data": str(args.data), "pairs": len(pairs),
                            "source": args.checkpoint or str(args.onnx), "command": command_line()}
     res.update(report(main_out["delta"], main_out["target"], main_out["has_cue"]))
+    if "sigma" in main_out:
+        res["sigma"] = sigma_coverage(main_out["delta"], main_out["sigma"], main_out["target"])
+        cue = main_out["has_cue"].astype(bool)
+        for key, sel in (("sigma_cue", cue), ("sigma_no_cue", ~cue)):
+            if sel.any():
+                res[key] = sigma_coverage(main_out["delta"][sel], main_out["sigma"][sel], main_out["target"][sel])
     errs = {"refined": pose_errors(main_out["delta"], main_out["target"]),
             "initial": pose_errors(np.zeros_like(main_out["target"], dtype=np.float64), main_out["target"])}
     if not args.no_ablation and shift:

@@ -36,7 +36,7 @@ from .data import BevlocDataset, DatasetError, all_pairs, read_index
 from .fold import fold_input_norm
 from .manifest import build_manifest, publish, write_golden, write_json
 from .network import BevLocator, build_model
-from .onnx_runner import (HEAD_BEV_INPUT, HEAD_MAP_INPUTS, HEAD_OUTPUT, TRUNK_INPUT, TRUNK_OUTPUT, VIEW_OUTPUT,
+from .onnx_runner import (HEAD_BEV_INPUT, HEAD_MAP_INPUTS, HEAD_OUTPUT, HEAD_SIGMA_OUTPUT, TRUNK_INPUT, TRUNK_OUTPUT, VIEW_OUTPUT,
                           OnnxPair, feature_name, session)
 from .rig import default_rig
 from .warp import warp_tables_numpy
@@ -67,8 +67,30 @@ class _HeadGraph(nn.Module):
         super().__init__()
         self.head = model.head
 
-    def forward(self, bev: torch.Tensor, m: torch.Tensor, em: torch.Tensor, vm: torch.Tensor) -> torch.Tensor:
-        return self.head.from_bev(bev, m, em, vm).delta
+    def forward(self, bev: torch.Tensor, m: torch.Tensor, em: torch.Tensor,
+                vm: torch.Tensor) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        out = self.head.from_bev(bev, m, em, vm)
+        # The matching head also returns its per-axis sigma (the runtime's covariance).
+        return out.delta if out.sigma is None else (out.delta, out.sigma)
+
+
+def head_output_names(model: BevLocator) -> list[str]:
+    return [HEAD_OUTPUT] if model.head.matching is None else [HEAD_OUTPUT, HEAD_SIGMA_OUTPUT]
+
+
+class export_forms:
+    """Context: the matching head in its static-shape (exported) forms."""
+
+    def __init__(self, model: BevLocator) -> None:
+        self.m = model.head.matching
+
+    def __enter__(self) -> None:
+        if self.m is not None:
+            self.m.export_form = True
+
+    def __exit__(self, *exc: object) -> None:
+        if self.m is not None:
+            self.m.export_form = False
 
 
 GRAPHS = ("trunk.onnx", "view.onnx", "head.onnx")
@@ -103,9 +125,10 @@ def export_graphs(model: BevLocator, folder: Path) -> None:
                           input_names=view_input_names(n), output_names=[VIEW_OUTPUT],
                           opset_version=OPSET, do_constant_folding=True, dynamo=False)
         bev = model.head.vfm.fuse(model.head.stacked_topviews(list(feats)), index, weight, coverage)
-        torch.onnx.export(_HeadGraph(model), (bev, m, em, vm), str(folder / "head.onnx"),
-                          input_names=head_input_names(), output_names=[HEAD_OUTPUT],
-                          opset_version=OPSET, do_constant_folding=True, dynamo=False)
+        with export_forms(model):
+            torch.onnx.export(_HeadGraph(model), (bev, m, em, vm), str(folder / "head.onnx"),
+                              input_names=head_input_names(), output_names=head_output_names(model),
+                              opset_version=OPSET, do_constant_folding=True, dynamo=False)
     import onnx
 
     for name in GRAPHS:
@@ -193,6 +216,8 @@ def golden_arrays(model_or_none: BevLocator | None, pair: OnnxPair, samples: lis
         f = pair.features(s["images"])
         feeds = pair.head_feeds(f, t, s["map"], s["element_mask"], s["vector_mask"])
         d = pair.delta(feeds)
+        if pair.has_sigma():
+            rows.setdefault("sigma", []).append(pair.sigma(feeds))
         for key, v in (("images", s["images"]), ("vehicle_from_camera", s["vehicle_from_camera"]),
                        ("warp_index", t.index), ("warp_weight", t.weight), ("coverage", t.coverage),
                        ("features", np.concatenate(f, axis=0)), ("map", s["map"]),

@@ -59,6 +59,8 @@ def count(cfg: ModelConfig) -> dict[str, Any]:
         trunk_macs = fc.get_total_flops() // 2
         inputs = example_head_inputs(model)
         fc = FlopCounterMode(display=False)
+        if model.head.matching is not None:
+            model.head.matching.export_form = True  # count the graph the runtime runs
         with fc:
             model.head(*inputs)
         per_module = fc.get_flop_counts()
@@ -79,6 +81,9 @@ def count(cfg: ModelConfig) -> dict[str, Any]:
         "transformer": mod("Head.transformer"),
         "pose_decoder": mod("Head.pose"),
     }
+    if model.head.matching is not None:
+        parts = {k: v for k, v in parts.items() if k not in ("reduction", "map_encoder", "transformer", "pose_decoder")}
+        parts["matching"] = mod("Head.matching")
     parts["head"] = int(head_total + warp_macs)
     parts["frame_total"] = parts["trunk_all_cameras"] + parts["head"]
     out["macs"] = parts
@@ -87,7 +92,8 @@ def count(cfg: ModelConfig) -> dict[str, Any]:
     params["exported_total"] = sum(p.numel() for p in model.parameters()) - params.get("seg", 0)
     out["params"] = params
     out["feature_hw"] = list(model.feat_hw)
-    out["token_hw"] = list(model.head.token_hw)
+    if model.head.matching is None:
+        out["token_hw"] = list(model.head.token_hw)
     out["bev_grid"] = [cfg.bev.rows, cfg.bev.cols]
     out["topview_grid"] = [cfg.topview.rows, cfg.topview.cols]
     return out

@@ -150,6 +150,10 @@ def build_manifest(variant: str, folder: Path, cfg: ModelConfig, feat_shape: tup
         "output": {"name": "delta", "shape": [1, 3], "dtype": "float32",
                    "meaning": "init_from_true estimate (dx m, dy m, dyaw rad) in the initial vehicle frame; "
                               "refined world_from_vehicle = world_from_init * delta"},
+        **({"sigma_output": {"name": "sigma", "shape": [1, 3], "dtype": "float32",
+                             "meaning": "per-axis one-sigma of delta (m, m, rad), from the matching posterior, "
+                                        "calibrated on held-out towns; the runtime publishes it as the covariance"}}
+           if cfg.pose_head == "matching" else {}),
         "head_split": head_split(folder / "head.onnx"),
         "rig": {"name": meta.get("rig", {}).get("name"), "sha256": meta.get("rig", {}).get("sha256"),
                 "cameras": [{"name": c.get("name"), "vehicle_from_camera": c.get("vehicle_from_camera"),

@@ -27,6 +27,7 @@ HEAD_TABLE_INPUTS = ("warp_index", "warp_weight", "coverage")
 HEAD_BEV_INPUT = "bev"
 HEAD_MAP_INPUTS = ("map", "element_mask", "vector_mask")
 HEAD_OUTPUT = "delta"
+HEAD_SIGMA_OUTPUT = "sigma"  # matching heads only: per-axis one-sigma of delta (m, m, rad)
 
 
 def feature_name(cam: int) -> str:
@@ -115,3 +116,10 @@ class OnnxPair:
 
     def delta(self, feeds: dict[str, np.ndarray]) -> np.ndarray:
         return self.head.run([HEAD_OUTPUT], feeds)[0][0]
+
+    def has_sigma(self) -> bool:
+        return any(o.name == HEAD_SIGMA_OUTPUT for o in self.head.get_outputs())
+
+    def sigma(self, feeds: dict[str, np.ndarray]) -> np.ndarray:
+        """The head's per-axis sigma (m, m, rad); only for heads that have it."""
+        return self.head.run([HEAD_SIGMA_OUTPUT], feeds)[0][0]

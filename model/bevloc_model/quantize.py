@@ -57,6 +57,25 @@ def activation_matmuls(path: Path) -> list[str]:
     g = onnx.load(str(path), load_external_data=False).graph
     consts = {i.name for i in g.initializer} | {o for n in g.node if n.op_type == "Constant" for o in n.output}
     return [n.name for n in g.node if n.op_type == "MatMul" and not any(i in consts for i in n.input)]
+
+
+def posterior_matmuls(path: Path) -> list[str]:
+    """MatMul nodes that read a Softmax output, directly or through other ops: the matching
+    head's posterior means and variances (probabilities times the hypotheses' coordinates).
+    They stay float: a uint8 probability has 1/255 resolution, coarser than the sub-cell
+    interpolation the pose is read with."""
+    import onnx
+
+    g = onnx.load(str(path), load_external_data=False).graph
+    tainted: set[str] = set()
+    out = []
+    for n in g.node:  # topological order
+        hit = n.op_type == "Softmax" or any(i in tainted for i in n.input)
+        if hit:
+            tainted.update(n.output)
+            if n.op_type == "MatMul":
+                out.append(n.name)
+    return out
 FORMATS = {"qdq": QuantFormat.QDQ, "qop": QuantFormat.QOperator}
 
 
@@ -93,7 +112,7 @@ def head_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], 
 
 
 def quantize_one(src: Path, dst: Path, reader: CalibrationDataReader, fmt: QuantFormat) -> None:
-    exclude = activation_matmuls(src)
+    exclude = activation_matmuls(src) + posterior_matmuls(src)
     with tempfile.TemporaryDirectory() as tmpd:
         pre = Path(tmpd) / "pre.onnx"
         # skip_optimization: onnxruntime's optimizer would fuse MatMul + Add into Gemm, which

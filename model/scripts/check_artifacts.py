@@ -108,6 +108,14 @@ def check_golden(folder: Path, man: dict[str, Any], pair: OnnxPair) -> tuple[lis
         if d > dtol:
             errs.append(f"{folder}: golden sample {s}: delta {delta.tolist()} differs from golden "
                         f"{g['delta'][s].tolist()} by {d:.3g} > {dtol}")
+        # A matching head's sigma output (the record's covariance): golden and positive.
+        if pair.has_sigma():
+            sg = pair.sigma(feeds)
+            if "sigma" not in g:
+                errs.append(f"{folder}: the head has a sigma output but golden.safetensors has no 'sigma'")
+            elif not (np.all(np.isfinite(sg)) and np.all(sg > 0)) or float(np.abs(sg - g["sigma"][s]).max()) > dtol:
+                errs.append(f"{folder}: golden sample {s}: sigma {sg.tolist()} is not positive or differs from golden "
+                            f"{g['sigma'][s].tolist()} by more than {dtol}")
     return errs, f"{n} golden samples, max |features diff| {worst_f:.2g}, max |delta diff| {worst_d:.2g}"
 
 

@@ -2,23 +2,34 @@
 # From a trained checkpoint to the shipped artifacts, one step per line (model/README.md,
 # "Commands"): export f32 with the parity gate, quantize to int8 (QDQ and QOperator), measure
 # every variant on the held-out Tokyo benchmark through onnxruntime (metrics go into each
-# manifest), and copy f32 and int8-qop (the format whose int8 ops reach tract's int8 kernels;
-# tract runs QDQ in f32) to model/artifacts/<name>/, with one golden sample each, so that the
-# shipped artifacts stay under 40 MB. int8-qdq stays under runs/, measured.
+# manifest), measure the shipped bundles again on the same pairs, refuse the candidate if any
+# axis is worse (model/scripts/ship_gate.py), then copy f32 and int8-qop (the format whose int8
+# ops reach tract's int8 kernels; tract runs QDQ in f32) to model/artifacts/<name>/, with one
+# golden sample each, so that the shipped artifacts stay under 40 MB. int8-qdq stays under
+# runs/, measured.
 #   bash model/scripts/ship.sh CHECKPOINT [NAME] [DATA_DIR]
-# Needs the model venv (torch, onnx, onnxruntime) and the datasets of make_datasets.sh.
+# Needs the model venv (torch, onnx, onnxruntime; PY=... picks its python) and the datasets of
+# make_datasets.sh (towns-val for parity and golden, towns-train for calibration, tokyo-test).
 set -euo pipefail
-ckpt="$1"; name="${2:-edge}"; data="${3:-/work/data}"
+ckpt="$1"; name="${2:-edge}"; data="${3:-data}"
+py="${PY:-python}"
 cd "$(dirname "$0")/../.."
 exp="runs/ship-$name"
 rm -rf "$exp"; mkdir -p "$exp"
-python -m bevloc_model.export --checkpoint "$ckpt" --data "$data/karlsruhe-val" --out "$exp" --golden-samples 1
-python -m bevloc_model.quantize --export "$exp" --data "$data/karlsruhe-train" --calib-samples 256
+$py -m bevloc_model.export --checkpoint "$ckpt" --data "$data/towns-val" --out "$exp" --golden-samples 1
+$py -m bevloc_model.quantize --export "$exp" --data "$data/towns-train" --calib-samples 256
 for v in f32 int8-qdq int8-qop; do
-  python -m bevloc_model.evaluate --onnx "$exp/$v" --data "$data/tokyo-test" \
+  $py -m bevloc_model.evaluate --onnx "$exp/$v" --data "$data/tokyo-test" \
       --out "$exp/eval-tokyo-$v" --update-manifest
 done
 dst="model/artifacts/$name"
+# The gate: the shipped bundles measured again on the same Tokyo pairs.
+for v in f32 int8-qop; do
+  if [ -f "$dst/$v/manifest.json" ]; then
+    $py -m bevloc_model.evaluate --onnx "$dst/$v" --data "$data/tokyo-test" --out "$exp/eval-tokyo-shipped-$v"
+    python3 model/scripts/ship_gate.py "$exp/eval-tokyo-$v/metrics.json" "$exp/eval-tokyo-shipped-$v/metrics.json"
+  fi
+done
 rm -rf "$dst"; mkdir -p "$dst"
 for v in f32 int8-qop; do
   mkdir -p "$dst/$v"

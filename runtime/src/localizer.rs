@@ -396,6 +396,7 @@ impl Localizer {
                 y: p0[1],
                 yaw: p0[2],
                 delta: [0.0; 3],
+                sigma: None,
                 status: Status::Unconstrained,
                 missing_cameras: heapless::Vec::new(),
                 map_elements,
@@ -435,7 +436,8 @@ impl Localizer {
         let stages = self.head.stages();
         latency.view_ms = stages.view_ms;
         latency.fusion_ms = stages.fusion_ms;
-        let delta = [f64::from(d[0]), f64::from(d[1]), f64::from(d[2])];
+        let delta = d.map(f64::from);
+        let sigma = self.head.sigma().map(|s| s.map(f64::from));
         let refined = to_xyyaw(&refine(initial, delta));
         let status = if missing.is_empty() && !set.unsynchronized {
             Status::Ok
@@ -449,6 +451,7 @@ impl Localizer {
             y: refined[1],
             yaw: refined[2],
             delta,
+            sigma,
             status,
             missing_cameras: missing,
             map_elements,

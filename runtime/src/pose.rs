@@ -74,6 +74,10 @@ pub struct PoseEstimate {
     pub yaw: f64,
     /// The network's `init_from_true` (dx m, dy m, dyaw rad); zero when unconstrained.
     pub delta: [f64; 3],
+    /// The network's per-axis one-sigma of `delta` (x m, y m, yaw rad, in the vehicle frame
+    /// of the initial pose), per frame; `None` when the bundle's head has no sigma output or
+    /// the estimate is unconstrained (nothing was inferred).
+    pub sigma: Option<[f64; 3]>,
     pub status: Status,
     /// Cameras (rig indices) that gave no usable frame.
     pub missing_cameras: heapless::Vec<u8, MAX_CAMS>,

@@ -23,6 +23,8 @@ fn the_same_inputs_give_the_same_bits_across_runs_and_thread_counts() {
         assert_eq!(bits(&a), bits(&a2), "second run differs");
         assert_eq!(bits(&a), bits(&c), "two threads differ from one");
         assert_eq!(a.status, Status::Ok, "{a:?}");
+        // The shipped head has no sigma output.
+        assert_eq!(a.sigma, None);
     }
 }
 
@@ -104,6 +106,7 @@ fn too_few_map_elements_pass_the_initial_pose_through_flagged() {
     assert_eq!(est.status, Status::Unconstrained);
     assert_eq!([est.x, est.y, est.yaw], p);
     assert_eq!(est.delta, [0.0; 3]);
+    assert_eq!(est.sigma, None);
 }
 
 #[test]

@@ -20,6 +20,7 @@ from ..config import ModelConfig
 from ..warp import WarpSpec, WarpTables, warp_tables_torch
 from .aux import SegHead
 from .map_encoder import MapEncoder
+from .matching import MatchingHead
 from .pose_decoder import PoseDecoder
 from .posenc import MapQueryPosition, PositionalEmbedding
 from .reduction import ReductionCNN
@@ -39,6 +40,8 @@ class HeadOutput(NamedTuple):
     raw: torch.Tensor  # [B, 3] in target-range units
     seg_logits: torch.Tensor | None  # [B, classes, rows, cols] or None
     cross_attn: list[torch.Tensor] | None = None  # per decoder layer [B, h, E, N] (with_aux)
+    sigma: torch.Tensor | None = None  # [B, 3] m, m, rad (matching head only)
+    logits: torch.Tensor | None = None  # [B, hypotheses] (matching head only)
 
 
 class Head(nn.Module):
@@ -51,6 +54,10 @@ class Head(nn.Module):
         self.feat_hw = feat_hw
         self.vrm = ViewRelation(n, feat_hw, cfg.topview.rows * cfg.topview.cols)
         self.vfm = ViewFusion(n, cfg.bev.rows, cfg.bev.cols)
+        self.seg = SegHead(ch, cfg.aux.seg_classes) if cfg.aux.seg else None
+        self.matching = MatchingHead(cfg, ch) if cfg.pose_head == "matching" else None
+        if self.matching is not None:
+            return  # the matching head replaces phi_R, the transformer and the pose decoder
         self.reduction = ReductionCNN(ch, cfg.reduction, d)
         halvings = 1 + sum(1 for s in cfg.reduction.strides if s == 2)
         self.token_stride = 2 ** halvings  # BEV cells per token (token i centred on cell stride * i)
@@ -61,7 +68,6 @@ class Head(nn.Module):
                           if cfg.transformer.query_pos else None)
         self.transformer = CrossModalTransformer(cfg.transformer)
         self.pose = PoseDecoder(d, cfg.pose_decoder.hidden, cfg.target_scale())
-        self.seg = SegHead(ch, cfg.aux.seg_classes) if cfg.aux.seg else None
 
     def run(self, feats: list[torch.Tensor], index: torch.Tensor, weight: torch.Tensor, coverage: torch.Tensor,
             m: torch.Tensor, element_mask: torch.Tensor, vector_mask: torch.Tensor, with_aux: bool = False) -> HeadOutput:
@@ -76,6 +82,10 @@ class Head(nn.Module):
                  vector_mask: torch.Tensor, with_aux: bool = False) -> HeadOutput:
         """Everything after the view fusion: BEV [B, C, rows, cols] and the map -> pose."""
         seg = self.seg(bev) if (with_aux and self.seg is not None) else None
+        if self.matching is not None:
+            mo = self.matching(bev, m, element_mask, vector_mask)
+            scale = torch.tensor(self.cfg.target_scale(), device=bev.device).view(1, 3)
+            return HeadOutput(mo.delta, mo.delta / scale, seg, None, mo.sigma, mo.logits)
         r = self.reduction(bev)
         tokens = r.reshape(-1, r.shape[1], self.token_hw[0] * self.token_hw[1]).transpose(1, 2)  # [B, N, d]
         queries = self.map_encoder(m, element_mask, vector_mask)

@@ -29,7 +29,12 @@ pub const VIEW_OUTPUT: &str = "topviews";
 /// The head's inputs, in the order the engine feeds them.
 pub const HEAD_BEV_INPUT: &str = "bev";
 pub const HEAD_MAP_INPUTS: [&str; 3] = ["map", "element_mask", "vector_mask"];
+/// The head's pose offset output, float32 `[1, 3]` (dx m, dy m, dyaw rad).
 pub const HEAD_OUTPUT: &str = "delta";
+/// The head's optional second output, float32 `[1, 3]`: the network's per-axis one-sigma of
+/// `delta` (x m, y m, yaw rad, in the vehicle frame of the initial pose), per frame. A head
+/// declares either `[delta]` or `[delta, sigma]`.
+pub const HEAD_SIGMA_OUTPUT: &str = "sigma";
 
 /// Most cameras a bundle may declare (the engine keeps per-camera state in fixed arrays).
 pub const MAX_CAMS: usize = 8;
@@ -49,7 +54,8 @@ pub struct HeadPlans {
     pub map: Plan,
     /// `bev` -> `head_split.bev_outputs`.
     pub bev: Plan,
-    /// `head_split.decoder_inputs` -> `delta`.
+    /// `head_split.decoder_inputs` -> `delta`, then `sigma` when the head has it (the
+    /// manifest's `files.head.outputs`, in that order).
     pub decoder: Plan,
     /// Where each decoder input comes from, in the decoder's input order.
     pub decoder_feed: Vec<DecoderFeed>,
@@ -128,7 +134,14 @@ impl Bundle {
             .map(str::to_string)
             .collect();
         let head_order = feed_order(&head_path, "files.head.inputs", &head_inputs, &head_wanted)?;
-        let head = split_head(&head, &manifest.head_split, &head_path, &manifest_path)?;
+        let head_outputs: Vec<&str> = files.head.outputs.iter().map(|t| t.name.as_str()).collect();
+        let head = split_head(
+            &head,
+            &manifest.head_split,
+            &head_outputs,
+            &head_path,
+            &manifest_path,
+        )?;
         let load_ms = started.elapsed().as_secs_f64() * 1e3;
         log::info!(
             "model {} ({}) from {}: loaded and checked in {load_ms:.0} ms",
@@ -156,6 +169,18 @@ impl Bundle {
     /// The trunk's output spec (one camera's feature map).
     pub fn feature_spec(&self) -> &TensorSpec {
         &self.manifest.files.trunk.outputs[0]
+    }
+
+    /// Whether the head gives the network's per-axis sigma of the pose offset
+    /// ([`HEAD_SIGMA_OUTPUT`]) besides the offset itself.
+    pub fn head_has_sigma(&self) -> bool {
+        // Checked by `check_manifest`: when present it is the second output, after `delta`.
+        self.manifest
+            .files
+            .head
+            .outputs
+            .iter()
+            .any(|t| t.name == HEAD_SIGMA_OUTPUT)
     }
 
     /// The spec of a head input by name (checked to exist by [`Bundle::open`]).
@@ -304,16 +329,23 @@ fn check_manifest(m: &Manifest, path: &Path) -> Result<(), BundleError> {
         head_wanted.push((name.into(), "float32", shape));
     }
     expect_named(path, "files.head.inputs", &head.inputs, &head_wanted)?;
-    let out_ok = head.outputs.len() == 1
-        && head.outputs[0].name == HEAD_OUTPUT
-        && head.outputs[0].dtype == "float32"
-        && head.outputs[0].shape == [1, 3];
-    if !out_ok {
+    // The decoder is cut to these names in this order, and the engine reads the sigma as the
+    // decoder's second output: any other list is refused here, before tract is involved.
+    let outputs_are = |names: &[&str]| {
+        head.outputs.len() == names.len()
+            && head
+                .outputs
+                .iter()
+                .zip(names)
+                .all(|(t, n)| t.name == *n && t.dtype == "float32" && t.shape == [1, 3])
+    };
+    if !outputs_are(&[HEAD_OUTPUT]) && !outputs_are(&[HEAD_OUTPUT, HEAD_SIGMA_OUTPUT]) {
         return Err(field_err(
             path,
             "files.head.outputs",
             format!(
-                "expected one float32 {HEAD_OUTPUT} [1, 3], found {:?}",
+                "expected [{HEAD_OUTPUT}] or [{HEAD_OUTPUT}, {HEAD_SIGMA_OUTPUT}], each float32 \
+                 [1, 3], found {:?}",
                 head.outputs
             ),
         ));
@@ -468,11 +500,13 @@ fn optimize(typed: TypedModel, path: &Path) -> Result<Plan, BundleError> {
 }
 
 /// The head's three plans: the map branch, the BEV branch and the decoder, cut from the
-/// typed head at the manifest's tensor names. A name the graph lacks, or a decoder input that
+/// typed head at the manifest's tensor names; the decoder ends at `outputs` (the head's
+/// outputs, checked by [`check_manifest`]). A name the graph lacks, or a decoder input that
 /// is neither a branch output nor a head input, is an error naming `head_split`.
 fn split_head(
     head: &TypedModel,
     split: &HeadSplit,
+    outputs: &[&str],
     path: &Path,
     manifest_path: &Path,
 ) -> Result<HeadPlans, BundleError> {
@@ -517,7 +551,7 @@ fn split_head(
     };
     let map = cut("map_outputs", &HEAD_MAP_INPUTS, &map_out)?;
     let bev = cut("bev_outputs", &[HEAD_BEV_INPUT], &bev_out)?;
-    let decoder = cut("decoder_inputs", &dec_in, &[HEAD_OUTPUT])?;
+    let decoder = cut("decoder_inputs", &dec_in, outputs)?;
     Ok(HeadPlans {
         map: optimize(map, path)?,
         bev: optimize(bev, path)?,
@@ -624,4 +658,57 @@ fn load_typed(
         }
     }
     Ok((typed, input_names))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shipped f32 manifest with its head outputs replaced by `outputs` (name, shape).
+    fn with_head_outputs(outputs: &[(&str, &str)]) -> Manifest {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../model/artifacts/edge/f32")
+            .join(MANIFEST_FILE);
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        v["files"]["head"]["outputs"] = outputs
+            .iter()
+            .map(|(name, dtype)| serde_json::json!({"name": name, "dtype": dtype, "shape": [1, 3]}))
+            .collect();
+        serde_json::from_value(v).unwrap()
+    }
+
+    fn check(outputs: &[(&str, &str)]) -> Result<(), BundleError> {
+        check_manifest(&with_head_outputs(outputs), Path::new(MANIFEST_FILE))
+    }
+
+    #[test]
+    fn a_head_may_give_delta_alone_or_delta_then_sigma() {
+        check(&[("delta", "float32")]).unwrap();
+        check(&[("delta", "float32"), ("sigma", "float32")]).unwrap();
+    }
+
+    #[test]
+    fn other_head_outputs_are_refused_naming_the_field() {
+        for outputs in [
+            &[("sigma", "float32")][..],
+            &[("delta", "float32"), ("other", "float32")],
+            &[("sigma", "float32"), ("delta", "float32")],
+            &[("delta", "float32"), ("sigma", "float16")],
+            &[
+                ("delta", "float32"),
+                ("sigma", "float32"),
+                ("sigma", "float32"),
+            ],
+            &[],
+        ] {
+            let err = check(outputs).unwrap_err();
+            let msg = err.to_string();
+            assert!(
+                matches!(err, BundleError::ManifestField { .. })
+                    && msg.contains("`files.head.outputs`"),
+                "{outputs:?}: {msg}"
+            );
+        }
+    }
 }

@@ -10,7 +10,10 @@ use std::time::Instant;
 
 use tract_onnx::prelude::*;
 
-use crate::bundle::{Bundle, DecoderFeed, HEAD_BEV_INPUT, HEAD_MAP_INPUTS, MAX_CAMS, Plan};
+use crate::bundle::{
+    Bundle, DecoderFeed, HEAD_BEV_INPUT, HEAD_MAP_INPUTS, HEAD_OUTPUT, HEAD_SIGMA_OUTPUT, MAX_CAMS,
+    Plan,
+};
 use crate::error::{BundleError, InferError};
 use crate::fusion::ViewFusion;
 use crate::worker::Worker;
@@ -128,11 +131,12 @@ pub struct MapInputs<'a> {
 }
 
 /// The head: all cameras' feature maps and the map tensor in, the pose offset
-/// `init_from_true` (dx m, dy m, dyaw rad) out. It runs the view graph (the six View Relation
-/// maps), the view fusion in Rust ([`ViewFusion`], with the rig's tables), then the head's
-/// two branches and its decoder ([`crate::bundle::HeadPlans`]). With a [`Worker`], the map
-/// branch runs on the second core while this thread runs the view graph, the fusion and the
-/// BEV branch; without one, all of it runs here. Either way each graph computes the same
+/// `init_from_true` (dx m, dy m, dyaw rad) out, and, when the bundle's head has it, the
+/// network's per-axis sigma of that offset ([`HeadRunner::sigma`]). It runs the view graph
+/// (the six View Relation maps), the view fusion in Rust ([`ViewFusion`], with the rig's
+/// tables), then the head's two branches and its decoder ([`crate::bundle::HeadPlans`]).
+/// With a [`Worker`], the map branch runs on the second core while this thread runs the view
+/// graph, the fusion and the BEV branch; without one, all of it runs here. Either way each graph computes the same
 /// values: the result does not depend on the schedule.
 pub struct HeadRunner {
     front: Front,
@@ -141,6 +145,10 @@ pub struct HeadRunner {
     decoder_feed: Vec<DecoderFeed>,
     n_cams: usize,
     stages: HeadStages,
+    /// Whether the decoder has the sigma output (its second).
+    has_sigma: bool,
+    /// The last successful run's sigma; `None` without a sigma output or after a failed run.
+    sigma: Option<[f32; 3]>,
 }
 
 /// The cameras' view graphs, the view fusion and the BEV branch: features in, the BEV
@@ -236,15 +244,20 @@ fn ms_since(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-/// The first output of `graph` as f32 values.
-fn first_f32<'a>(out: &'a TVec<TValue>, graph: &'static str) -> Result<&'a [f32], InferError> {
-    out.first()
+/// Output `k` of the decoder (`name`), which must hold three f32 values.
+fn decoder_output3(out: &TVec<TValue>, k: usize, name: &str) -> Result<[f32; 3], InferError> {
+    let values = out
+        .get(k)
         .and_then(|t| t.to_plain_array_view::<f32>().ok())
         .and_then(|v| v.to_slice())
-        .ok_or(InferError::Run {
-            graph,
-            reason: "output is not f32".into(),
-        })
+        .ok_or_else(|| InferError::Run {
+            graph: "decoder",
+            reason: format!("output {k} ({name}) is missing or not f32"),
+        })?;
+    values.try_into().map_err(|_| InferError::Run {
+        graph: "decoder",
+        reason: format!("{name} has {} values, expected 3", values.len()),
+    })
 }
 
 impl MapBranch {
@@ -331,6 +344,8 @@ impl HeadRunner {
             decoder_feed: bundle.head.decoder_feed.clone(),
             n_cams: bundle.manifest.n_cams,
             stages: HeadStages::default(),
+            has_sigma: bundle.head_has_sigma(),
+            sigma: None,
         })
     }
 
@@ -342,6 +357,13 @@ impl HeadRunner {
     /// The stage times of the last run.
     pub fn stages(&self) -> HeadStages {
         self.stages
+    }
+
+    /// The network's per-axis one-sigma of the last run's pose offset (x m, y m, yaw rad, in
+    /// the vehicle frame of the initial pose): finite and non-negative. `None` when the
+    /// bundle's head has no sigma output, or when the last run failed.
+    pub fn sigma(&self) -> Option<[f32; 3]> {
+        self.sigma
     }
 
     /// The map input buffers to fill before [`run`](HeadRunner::run).
@@ -376,6 +398,8 @@ impl HeadRunner {
         worker: Option<&Worker>,
     ) -> Result<[f32; 3], InferError> {
         self.check_features(features)?;
+        // A failed run must not leave the previous frame's sigma behind.
+        self.sigma = None;
         let Some(w) = worker else {
             return self.run_with(features, &mut plain);
         };
@@ -422,6 +446,7 @@ impl HeadRunner {
         exec: Exec<'_>,
     ) -> Result<[f32; 3], InferError> {
         self.check_features(features)?;
+        self.sigma = None;
         let t_head = Instant::now();
         let front = &mut self.front;
         run_views(0, features, &mut front.views, &mut front.topviews, exec)?;
@@ -472,14 +497,13 @@ impl HeadRunner {
         }
         drop((bev_out, map_out));
         let out = exec("decoder", &mut self.decoder, feed).map_err(tract_run_err("decoder"))?;
-        let values = first_f32(&out, "decoder")?;
-        if values.len() != 3 {
-            return Err(InferError::Run {
-                graph: "decoder",
-                reason: format!("{} outputs values, expected 3", values.len()),
-            });
-        }
-        let delta = [values[0], values[1], values[2]];
+        // Copied out into fixed arrays, so the sigma costs no heap allocation per frame.
+        let delta = decoder_output3(&out, 0, HEAD_OUTPUT)?;
+        let sigma = if self.has_sigma {
+            Some(decoder_output3(&out, 1, HEAD_SIGMA_OUTPUT)?)
+        } else {
+            None
+        };
         drop(out);
         self.stages = HeadStages {
             view_ms,
@@ -492,6 +516,12 @@ impl HeadRunner {
         if !delta.iter().all(|v| v.is_finite()) {
             return Err(InferError::NonFinite { delta });
         }
+        if let Some(sigma) = sigma
+            && !sigma.iter().all(|v| v.is_finite() && *v >= 0.0)
+        {
+            return Err(InferError::BadSigma { sigma });
+        }
+        self.sigma = sigma;
         Ok(delta)
     }
 }

@@ -77,4 +77,9 @@ pub enum InferError {
     /// The head's output is not finite (NaN or infinite): the frame is rejected, not used.
     #[error("head output is not finite: {delta:?}")]
     NonFinite { delta: [f32; 3] },
+    /// The head's sigma output is not a usable standard deviation (NaN, infinite or
+    /// negative): the frame is rejected like a non-finite delta, since a consumer would
+    /// otherwise fuse the pose with a meaningless covariance.
+    #[error("head output sigma is not finite and non-negative: {sigma:?}")]
+    BadSigma { sigma: [f32; 3] },
 }

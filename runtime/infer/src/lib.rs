@@ -2,8 +2,9 @@
 //!
 //! A bundle is a folder with `manifest.json`, `trunk.onnx` (one camera: u8 image to feature
 //! map), `view.onnx` (all feature maps to the cameras' top views) and `head.onnx` (the fused
-//! BEV grid and the map tensor to the pose offset), as `model/` exports it; the view fusion
-//! between the last two is [`ViewFusion`], with the rig's warp tables. [`Bundle::open`] checks
+//! BEV grid and the map tensor to the pose offset, and optionally its per-axis sigma), as
+//! `model/` exports it; the view fusion between the last two is [`ViewFusion`], with the
+//! rig's warp tables. [`Bundle::open`] checks
 //! the manifest, each file's size and SHA-256, and each graph's interface before tract
 //! optimizes it, and cuts two graphs for the two cores (`split`): the view graph into one
 //! graph per camera, the head at the manifest's `head_split` into its map branch, its BEV

@@ -55,7 +55,8 @@ pub struct Files {
     /// All cameras' feature maps in; their View Relation top views out, stacked
     /// `[1, n_cams * T, C]` (rows of C contiguous floats).
     pub view: GraphFile,
-    /// The fused BEV grid `[1, C, rows, cols]` and the map in; the pose offset out.
+    /// The fused BEV grid `[1, C, rows, cols]` and the map in; the pose offset `delta` out,
+    /// then, in a head that has it, its per-axis one-sigma `sigma`.
     pub head: GraphFile,
 }
 

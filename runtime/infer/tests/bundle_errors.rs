@@ -147,6 +147,44 @@ fn a_head_split_at_a_tensor_the_graph_lacks_is_named() {
 }
 
 #[test]
+fn head_outputs_other_than_delta_then_sigma_are_named() {
+    // The manifest may declare a sigma, but the graph must then have it too.
+    let dir = copy();
+    edit_manifest(dir.path(), |v| {
+        v["files"]["head"]["outputs"]
+            .as_array_mut()
+            .unwrap()
+            .push(serde_json::json!({"name": "sigma", "dtype": "float32", "shape": [1, 3]}))
+    });
+    let err = Bundle::open(dir.path()).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        matches!(err, BundleError::GraphInterface { .. })
+            && msg.contains("files.head.outputs")
+            && msg.contains("sigma"),
+        "{msg}"
+    );
+    // A sigma without the delta, or another second output, is refused by the manifest check.
+    for outputs in [
+        serde_json::json!([{"name": "sigma", "dtype": "float32", "shape": [1, 3]}]),
+        serde_json::json!([{"name": "delta", "dtype": "float32", "shape": [1, 3]},
+                           {"name": "other", "dtype": "float32", "shape": [1, 3]}]),
+    ] {
+        let dir = copy();
+        edit_manifest(dir.path(), |v| {
+            v["files"]["head"]["outputs"] = outputs.clone()
+        });
+        let err = Bundle::open(dir.path()).unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            matches!(err, BundleError::ManifestField { .. })
+                && msg.contains("`files.head.outputs`"),
+            "{msg}"
+        );
+    }
+}
+
+#[test]
 fn every_shipped_graph_loads_in_tract() {
     for v in ["f32", "int8-qop"] {
         let b = Bundle::open(&shipped().join("..").join(v)).unwrap();

@@ -1,0 +1,364 @@
+"""Matching-volume pose head: score every (yaw, x, y) hypothesis, read the pose off the peak.
+
+Why not regression: a regression head trained on ambiguous inputs predicts the mean of the
+deviations, which is zero for a symmetric deviation (the paper head's "predict zero" plateau,
+model/README.md). A likelihood over hypotheses keeps pointing at the right cell when several
+look alike, and its spread is the network's own uncertainty (OrienterNet, EgoVM;
+``shared/docs/localization-anchors.md``).
+
+The pieces, in the exported graph all static-shape ops that tract runs (MatMul, Gather, Exp,
+ArgMax; no GridSample, no FFT, no conv with a computed kernel). Training computes the same
+scores with faster forms (``export_form = False``: a compacted splat, ``grid_sample`` for the
+rotations, FFT for the correlation); ``model/tests/test_matching.py`` checks the two agree.
+
+- :class:`MapSplat` (no parameters): the map tensor, in the initial frame, splatted with a
+  separable Gaussian onto the BEV grid widened by the shift range (one MatMul per group of
+  channels). Channels: boundary, divider, stop line + crossing, pole, and the real ends of
+  lines (dash ends, stop-line ends): the cues that fix the longitudinal axis get their own
+  channels.
+- ``map_net`` / ``bev_net``: small conv stacks to ``feat_dim`` features on each side.
+- :class:`Rotations` (constant bilinear taps): the BEV features resampled for each yaw
+  hypothesis, ``F_psi(p) = F(R(-psi) p)``.
+- the correlation ``score(psi, t) = sum_p F_psi(p) . M(p + t)``: a constant Gather unfolds
+  the map features into every whole-cell shift and one MatMul scores all hypotheses.
+- the readout: softmax over all hypotheses; the pose is the posterior mean within
+  +-``window`` cells of the peak (sub-cell precision, no pull towards the centre from far
+  modes); sigma is the full posterior's standard deviation per axis, times a per-axis scale
+  fitted on held-out towns (``sigma_scale``, ``sigma_floor``), so a frame whose posterior is
+  flat along the road reports that it does not know.
+
+Conventions: BEV row ``r`` is x = ``x_max - (r + 0.5) * cell`` (row 0 ahead), column ``c`` is
+y = ``y_max - (c + 0.5) * cell`` (column 0 left). The target (x, y, yaw) is the true pose in
+the initial frame: a point ``q`` of the true frame (where the BEV features are) lies at
+``R(yaw) q + t`` in the initial frame (where the map is).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+from torch import nn
+
+from ..config import ModelConfig
+
+RASTER_CHANNELS = 5  # boundary, divider, stop line + crossing, pole, real line ends
+# Map tensor attributes (runtime/map/src/encode.rs): 0..3 start/end x, y normalised to the
+# BEV box, 4 shape / 2, 5 class / 4, 6 start is real, 7 end is real.
+CLASS_SCALE = 4.0
+
+
+class Grid(NamedTuple):
+    """The hypothesis grid of a config."""
+
+    shift_rows: int  # +- whole cells along x
+    shift_cols: int  # +- whole cells along y
+    yaw_steps: int
+    yaw_step_rad: float
+    cell_m: float
+
+    @staticmethod
+    def of(cfg: ModelConfig) -> "Grid":
+        cell = cfg.bev.cell_m
+        steps = cfg.matching.yaw_steps
+        half_yaw = math.radians(cfg.target_range[2])
+        return Grid(int(round(cfg.target_range[0] / cell)), int(round(cfg.target_range[1] / cell)), steps,
+                    2.0 * half_yaw / (steps - 1), cell)
+
+    @property
+    def shifts(self) -> int:
+        return (2 * self.shift_rows + 1) * (2 * self.shift_cols + 1)
+
+    @property
+    def hypotheses(self) -> int:
+        return self.yaw_steps * self.shifts
+
+    def coords(self) -> torch.Tensor:
+        """[hypotheses, 3] (x m, y m, yaw rad) in hypothesis order (yaw-major, then x, then y)."""
+        k = torch.arange(self.yaw_steps, dtype=torch.float64) - (self.yaw_steps - 1) / 2
+        i = torch.arange(2 * self.shift_rows + 1, dtype=torch.float64) - self.shift_rows
+        j = torch.arange(2 * self.shift_cols + 1, dtype=torch.float64) - self.shift_cols
+        kk, ii, jj = torch.meshgrid(k, i, j, indexing="ij")
+        return torch.stack([ii * self.cell_m, jj * self.cell_m, kk * self.yaw_step_rad], -1).reshape(-1, 3).float()
+
+    def units(self) -> torch.Tensor:
+        """[hypotheses, 3] the same in grid steps (x cells, y cells, yaw steps)."""
+        c = self.coords()
+        return c / torch.tensor([self.cell_m, self.cell_m, self.yaw_step_rad])
+
+
+class MapSplat(nn.Module):
+    """map [B, E, V, 8], vector_mask [B, E, V] -> raster [B, 5, rows + 2 sr, cols + 2 sc]."""
+
+    xs: torch.Tensor
+    ys: torch.Tensor
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        b, g = cfg.bev, Grid.of(cfg)
+        self.rows, self.cols = b.rows + 2 * g.shift_rows, b.cols + 2 * g.shift_cols
+        x_top = b.x_max + g.shift_rows * b.cell_m
+        y_left = b.y_max + g.shift_cols * b.cell_m
+        self.register_buffer("xs", (x_top - (torch.arange(self.rows) + 0.5) * b.cell_m).float(), persistent=False)
+        self.register_buffer("ys", (y_left - (torch.arange(self.cols) + 0.5) * b.cell_m).float(), persistent=False)
+        self.cx, self.hx = (b.x_max + b.x_min) / 2, (b.x_max - b.x_min) / 2
+        self.cy, self.hy = (b.y_max + b.y_min) / 2, (b.y_max - b.y_min) / 2
+        sigma = cfg.matching.splat_sigma_m
+        self.inv_two_var = 1.0 / (2.0 * sigma * sigma)
+        # A line's points carry length / 2 each; this gain makes a straight line peak at ~1.
+        self.line_gain = 1.0 / (2.0 * sigma * math.sqrt(2.0 * math.pi))
+
+    def _kernel(self, p: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
+        # The exponent is capped at 30 (e^-30 ~ 1e-13): no denormals, which are slow on x86
+        # and in every int8/f32 kernel after.
+        return torch.exp(-torch.clamp((p.unsqueeze(-1) - centres) ** 2 * self.inv_two_var, max=30.0))
+
+    def _splat(self, px: torch.Tensor, py: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        """points [B, P], weights [B, P, ch] -> [B, ch, rows, cols] (separable Gaussian)."""
+        a = self._kernel(px, self.xs)  # [B, P, rows]
+        bm = self._kernel(py, self.ys)  # [B, P, cols]
+        ch = w.shape[-1]
+        wb = (w.unsqueeze(-1) * bm.unsqueeze(-2)).reshape(px.shape[0], px.shape[1], ch * self.cols)
+        r = torch.matmul(a.transpose(1, 2), wb)  # [B, rows, ch * cols]
+        return r.reshape(px.shape[0], self.rows, ch, self.cols).permute(0, 2, 1, 3)
+
+    def forward(self, m: torch.Tensor, vector_mask: torch.Tensor, element_mask: torch.Tensor,
+                compact: bool = False) -> torch.Tensor:
+        """``compact`` (training): only the batch's real vectors are splatted (exact: an empty
+        slot has weight 0), a twentieth of the 4096 slots on a typical map."""
+        bsz = m.shape[0]
+        v = m.reshape(bsz, -1, m.shape[-1])
+        mask = (vector_mask * element_mask.unsqueeze(-1)).reshape(bsz, -1)
+        if compact:
+            keep = max(int(mask.sum(1).max()), 1)
+            order = torch.argsort(mask, dim=1, descending=True, stable=True)[:, :keep]
+            v = torch.gather(v, 1, order.unsqueeze(-1).expand(-1, -1, v.shape[-1]))
+            mask = torch.gather(mask, 1, order)
+        sx, sy = v[..., 0] * self.hx + self.cx, v[..., 1] * self.hy + self.cy
+        ex, ey = v[..., 2] * self.hx + self.cx, v[..., 3] * self.hy + self.cy
+        cls = v[..., 5] * CLASS_SCALE
+        # One-hot of the integer class code, exact for integers: relu(1 - |cls - k|).
+        hot = [torch.relu(1.0 - torch.abs(cls - k)) for k in range(5)]
+        length = torch.sqrt((ex - sx) ** 2 + (ey - sy) ** 2)
+        wline = length * self.line_gain * mask
+        wpole = 0.5 * mask  # two coincident points of a point element
+        w = torch.stack([hot[0] * wline, hot[1] * wline, (hot[2] + hot[3]) * wline, hot[4] * wpole], -1)
+        dx, dy = ex - sx, ey - sy
+        px = torch.cat([sx + 0.25 * dx, sx + 0.75 * dx], 1)
+        py = torch.cat([sy + 0.25 * dy, sy + 0.75 * dy], 1)
+        lines = self._splat(px, py, torch.cat([w, w], 1))
+        # Real ends (not a cut at the box edge): the longitudinal cues of dashes and stop lines.
+        # Points carry no ends of their own (a pole is already its own channel).
+        not_point = 1.0 - hot[4]
+        ends_w = torch.cat([v[..., 6] * mask * not_point, v[..., 7] * mask * not_point], 1).unsqueeze(-1)
+        ends = self._splat(torch.cat([sx, ex], 1), torch.cat([sy, ey], 1), ends_w)
+        return torch.cat([lines, ends], 1)
+
+
+def rotation_taps(cfg: ModelConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """Bilinear taps of ``F_psi(p) = F(R(-psi) p)`` on the BEV grid for every yaw hypothesis:
+    index i64 [K, 4, N] into the flat grid with one zero row appended (index N), weight f32
+    [K, 4, N]. Taps outside the grid point at the zero row with weight 0."""
+    b, g = cfg.bev, Grid.of(cfg)
+    n = b.rows * b.cols
+    r = torch.arange(b.rows, dtype=torch.float64).repeat_interleave(b.cols)
+    c = torch.arange(b.cols, dtype=torch.float64).repeat(b.rows)
+    x = b.x_max - (r + 0.5) * b.cell_m
+    y = b.y_max - (c + 0.5) * b.cell_m
+    idx, wts = [], []
+    for k in range(g.yaw_steps):
+        psi = (k - (g.yaw_steps - 1) / 2) * g.yaw_step_rad
+        cs, sn = math.cos(psi), math.sin(psi)
+        qx, qy = cs * x + sn * y, -sn * x + cs * y  # R(-psi) p
+        fr = (b.x_max - qx) / b.cell_m - 0.5
+        fc = (b.y_max - qy) / b.cell_m - 0.5
+        r0, c0 = torch.floor(fr), torch.floor(fc)
+        ar, ac = fr - r0, fc - c0
+        k_idx, k_w = [], []
+        for dr, dc, w in ((0, 0, (1 - ar) * (1 - ac)), (0, 1, (1 - ar) * ac), (1, 0, ar * (1 - ac)), (1, 1, ar * ac)):
+            rr, cc = r0 + dr, c0 + dc
+            ok = (rr >= 0) & (rr < b.rows) & (cc >= 0) & (cc < b.cols)
+            k_idx.append(torch.where(ok, rr * b.cols + cc, torch.full_like(rr, n)).long())
+            k_w.append(torch.where(ok, w, torch.zeros_like(w)).float())
+        idx.append(torch.stack(k_idx))
+        wts.append(torch.stack(k_w))
+    return torch.stack(idx), torch.stack(wts)
+
+
+def sample_grid(cfg: ModelConfig) -> torch.Tensor:
+    """:func:`rotation_taps`' source positions as ``grid_sample`` coordinates, [K, rows,
+    cols, 2] (x = column, y = row, normalised, align_corners=False)."""
+    b, g = cfg.bev, Grid.of(cfg)
+    r = torch.arange(b.rows, dtype=torch.float64).view(-1, 1).expand(b.rows, b.cols)
+    c = torch.arange(b.cols, dtype=torch.float64).view(1, -1).expand(b.rows, b.cols)
+    x = b.x_max - (r + 0.5) * b.cell_m
+    y = b.y_max - (c + 0.5) * b.cell_m
+    out = []
+    for k in range(g.yaw_steps):
+        psi = (k - (g.yaw_steps - 1) / 2) * g.yaw_step_rad
+        cs, sn = math.cos(psi), math.sin(psi)
+        qx, qy = cs * x + sn * y, -sn * x + cs * y
+        fr = (b.x_max - qx) / b.cell_m - 0.5
+        fc = (b.y_max - qy) / b.cell_m - 0.5
+        out.append(torch.stack([(fc + 0.5) / b.cols * 2 - 1, (fr + 0.5) / b.rows * 2 - 1], -1))
+    return torch.stack(out).float()
+
+
+def unfold_index(cfg: ModelConfig) -> torch.Tensor:
+    """i64 [N * S]: for BEV cell n (row-major) and shift s (x-major, then y), the flat index of
+    cell ``p_n + t_s`` in the widened map grid, laid out n-major so that the gathered map
+    features reshape to [B, D * N, S] without a transpose."""
+    b, g = cfg.bev, Grid.of(cfg)
+    cols_ext = b.cols + 2 * g.shift_cols
+    r = torch.arange(b.rows).repeat_interleave(b.cols)
+    c = torch.arange(b.cols).repeat(b.rows)
+    i = torch.arange(-g.shift_rows, g.shift_rows + 1).repeat_interleave(2 * g.shift_cols + 1)
+    j = torch.arange(-g.shift_cols, g.shift_cols + 1).repeat(2 * g.shift_rows + 1)
+    # x + t_x is x_max_ext - (r + sr - i + 0.5) cell: a shift forward moves up the rows.
+    rows = r.unsqueeze(1) + g.shift_rows - i.unsqueeze(0)
+    cols = c.unsqueeze(1) + g.shift_cols - j.unsqueeze(0)
+    return (rows * cols_ext + cols).reshape(-1)
+
+
+def _conv_stack(cin: int, widths: tuple[int, ...], cout: int, norm: bool) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for w in widths:
+        layers.append(nn.Conv2d(cin, w, 3, padding=1, bias=not norm))
+        if norm:
+            layers.append(nn.BatchNorm2d(w))
+        layers.append(nn.ReLU())
+        cin = w
+    layers.append(nn.Conv2d(cin, cout, 1))  # signed features: no activation
+    return nn.Sequential(*layers)
+
+
+class MatchingOutput(NamedTuple):
+    delta: torch.Tensor  # [B, 3] m, m, rad: the posterior mean around the peak
+    sigma: torch.Tensor  # [B, 3] m, m, rad: calibrated posterior standard deviation
+    logits: torch.Tensor  # [B, hypotheses]
+    window_mean: torch.Tensor  # [B, 3] == delta (kept apart for the loss)
+
+
+class MatchingHead(nn.Module):
+    """BEV [B, C, rows, cols] + map tensor -> pose, sigma and the hypothesis logits."""
+
+    rot_index: torch.Tensor
+    rot_weight: torch.Tensor
+    unfold: torch.Tensor
+    coords: torch.Tensor
+    units: torch.Tensor
+    sigma_scale: torch.Tensor
+    sigma_floor: torch.Tensor
+
+    def __init__(self, cfg: ModelConfig, bev_channels: int) -> None:
+        super().__init__()
+        mc, self.grid = cfg.matching, Grid.of(cfg)
+        self.n = cfg.bev.rows * cfg.bev.cols
+        self.window = mc.window
+        self.splat = MapSplat(cfg)
+        self.map_net = _conv_stack(RASTER_CHANNELS, mc.map_channels, mc.feat_dim, norm=False)
+        self.bev_net = _conv_stack(bev_channels, mc.bev_channels, mc.feat_dim, norm=True)
+        idx, w = rotation_taps(cfg)
+        self.register_buffer("rot_index", idx, persistent=False)
+        self.register_buffer("rot_weight", w, persistent=False)
+        self.register_buffer("unfold", unfold_index(cfg), persistent=False)
+        self.register_buffer("sample_grid", sample_grid(cfg), persistent=False)
+        # False: the training forms (grid_sample, FFT, compacted splat); the exporter sets True
+        # for the static-shape forms that tract runs. Both compute the same scores.
+        self.export_form = False
+        self.register_buffer("coords", self.grid.coords(), persistent=False)
+        self.register_buffer("units", self.grid.units(), persistent=False)
+        # Score scale: correlations sum over N cells and D channels.
+        self.log_temperature = nn.Parameter(torch.tensor(0.0))
+        self.norm = 1.0 / math.sqrt(self.n * mc.feat_dim)
+        # Calibration (fitted on held-out towns after training; persistent, exported as constants).
+        self.register_buffer("sigma_scale", torch.ones(3))
+        self.register_buffer("sigma_floor", torch.zeros(3))
+
+    def map_features(self, m: torch.Tensor, vector_mask: torch.Tensor, element_mask: torch.Tensor) -> torch.Tensor:
+        """The map branch: [B, D, rows_ext * cols_ext] (export form) or [B, D, rows_ext,
+        cols_ext] (training form)."""
+        f = self.map_net(self.splat(m, vector_mask, element_mask, compact=not self.export_form))
+        return f.reshape(f.shape[0], f.shape[1], -1) if self.export_form else f
+
+    def bev_features(self, bev: torch.Tensor) -> torch.Tensor:
+        """The BEV branch: the features rotated for every yaw hypothesis, [B, K, D * N]
+        (export form: constant bilinear taps, Gather and Mul) or [B, K, D, rows, cols]
+        (training form: ``grid_sample`` with the same taps, one kernel with a fast backward)."""
+        f = self.bev_net(bev)
+        bsz, d = f.shape[0], f.shape[1]
+        k = self.grid.yaw_steps
+        if not self.export_form:
+            src = f.unsqueeze(1).expand(-1, k, -1, -1, -1).reshape(bsz * k, d, f.shape[2], f.shape[3])
+            g = self.sample_grid.unsqueeze(0).expand(bsz, -1, -1, -1, -1).reshape(bsz * k, f.shape[2], f.shape[3], 2)
+            out = nn.functional.grid_sample(src, g.to(f.dtype), mode="bilinear", padding_mode="zeros", align_corners=False)
+            return out.reshape(bsz, k, d, f.shape[2], f.shape[3])
+        flat = torch.cat([f.reshape(bsz, d, self.n), torch.zeros(bsz, d, 1, dtype=f.dtype, device=f.device)], 2)
+        acc = torch.zeros((), dtype=f.dtype, device=f.device)
+        for t in range(4):  # four taps, summed explicitly (no reduction over a small axis)
+            g = torch.index_select(flat, 2, self.rot_index[:, t].reshape(-1)).reshape(bsz, d, k, self.n)
+            acc = acc + g * self.rot_weight[:, t].to(f.dtype)
+        return acc.permute(0, 2, 1, 3).reshape(bsz, k, d * self.n)
+
+    def scores(self, rotated: torch.Tensor, mapf: torch.Tensor) -> torch.Tensor:
+        """Rotated BEV features x map features -> logits [B, K * S] (either form)."""
+        if not self.export_form:
+            return self._scores_fft(rotated, mapf)
+        bsz, d = mapf.shape[0], mapf.shape[1]
+        s = self.grid.shifts
+        unf = torch.index_select(mapf, 2, self.unfold).reshape(bsz, d * self.n, s)
+        sc = torch.matmul(rotated, unf)  # [B, K, S]
+        return sc.reshape(bsz, -1) * (torch.exp(self.log_temperature) * self.norm)
+
+    def _scores_fft(self, rotated: torch.Tensor, mapf: torch.Tensor) -> torch.Tensor:
+        """The training form of :meth:`scores`: ``C[u, v] = sum F(r, c) M(r + u, c + v)`` by
+        FFT (the BEV grid zero-padded to the widened map grid; no wrap-around for u <= 2 sr,
+        v <= 2 sc), and the hypothesis (i, j) is ``C[sr - i, sc - j]``."""
+        g = self.grid
+        bsz, k, d, h, w = rotated.shape
+        hm, wm = mapf.shape[-2], mapf.shape[-1]
+        fb = torch.fft.rfft2(rotated.float(), s=(hm, wm))  # [B, K, D, hm, wm/2+1]
+        fm = torch.fft.rfft2(mapf.float()).unsqueeze(1)  # [B, 1, D, hm, wm/2+1]
+        corr = torch.fft.irfft2((torch.conj(fb) * fm).sum(2), s=(hm, wm))  # [B, K, hm, wm]
+        c = corr[:, :, : 2 * g.shift_rows + 1, : 2 * g.shift_cols + 1].flip(-2, -1)
+        return c.reshape(bsz, -1) * (torch.exp(self.log_temperature) * self.norm)
+
+    def readout(self, logits: torch.Tensor) -> MatchingOutput:
+        p = torch.softmax(logits.float(), dim=1)
+        mean = p @ self.coords
+        var = torch.clamp(p @ (self.coords * self.coords) - mean * mean, min=0.0)
+        peak = torch.argmax(logits, dim=1)
+        at = self.units[peak]  # [B, 3]
+        near = (torch.abs(self.units.unsqueeze(0) - at.unsqueeze(1)) <= self.window + 0.5).all(-1)
+        pw = p * near.to(p.dtype)
+        delta = (pw @ self.coords) / pw.sum(1, keepdim=True)
+        sigma = torch.sqrt(var * self.sigma_scale**2 + self.sigma_floor**2)
+        return MatchingOutput(delta, sigma, logits, delta)
+
+    def forward(self, bev: torch.Tensor, m: torch.Tensor, element_mask: torch.Tensor,
+                vector_mask: torch.Tensor) -> MatchingOutput:
+        return self.readout(self.scores(self.bev_features(bev), self.map_features(m, vector_mask, element_mask)))
+
+
+def soft_target(grid: Grid, target: torch.Tensor) -> torch.Tensor:
+    """The true pose [B, 3] (x m, y m, yaw rad) as trilinear weights over the hypotheses
+    [B, hypotheses] (clamped into the grid: a deviation's inverse can reach a few cm past it)."""
+    step = torch.tensor([grid.cell_m, grid.cell_m, grid.yaw_step_rad], device=target.device, dtype=torch.float32)
+    half = torch.tensor([grid.shift_rows, grid.shift_cols, (grid.yaw_steps - 1) / 2], device=target.device)
+    u = torch.clamp(target.float() / step, -half, half)  # [B, 3] in grid steps
+    units = grid.units().to(target.device)  # [H, 3]
+    w = torch.relu(1.0 - torch.abs(units.unsqueeze(0) - u.unsqueeze(1)))  # [B, H, 3]
+    return w.prod(-1)
+
+
+def matching_loss(out: MatchingOutput, target: torch.Tensor, grid: Grid,
+                  scale: tuple[float, float, float], mean_weight: float) -> tuple[torch.Tensor, dict[str, float]]:
+    """Cross-entropy with the trilinear soft target plus ``mean_weight`` x Smooth-L1 of the
+    window mean in target-range units (sub-cell precision)."""
+    tgt = soft_target(grid, target)
+    nll = -(tgt * torch.log_softmax(out.logits.float(), dim=1)).sum(1).mean()
+    sc = torch.tensor(scale, device=target.device)
+    l1 = nn.functional.smooth_l1_loss(out.window_mean / sc, target.float() / sc, beta=0.05)
+    loss = nll + mean_weight * l1
+    return loss, {"nll": float(nll.detach()), "l1": float(l1.detach())}

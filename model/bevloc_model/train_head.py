@@ -1,0 +1,390 @@
+"""Train the matching head on cached BEV grids with fresh deviations, under a time budget.
+
+Stage one of the matching model (model/README.md "Heads"): the front end (trunk, View
+Relation, view fusion) is the shipped bundle's, imported by :mod:`bevloc_model.import_onnx`
+and frozen, so each sample's BEV grid comes from :mod:`bevloc_model.bev_cache` and only the
+head trains. Every use of a sample draws a fresh deviation (the dataset's bounds) and
+re-encodes its margin map in that initial frame (:mod:`bevloc_model.map_encode`, the Rust
+encoder's numpy mirror), so the head never sees the same (sample, deviation) pair twice.
+
+    python -m bevloc_model.train_head --init runs/imported.pt \
+        --train data/towns-train --train-bev data/towns-train.bev \
+        --val data/towns-val --val-bev data/towns-val.bev --out runs/matching --budget-min 60
+    python -m bevloc_model.train_head ... --resume runs/matching/last.pt   (or the committed
+        model/checkpoints/matching.pt)
+
+Writes ``<out>/last.pt`` (every ``--checkpoint-min`` and at the end: weights, optimizer, step,
+log) and ``<out>/best.pt`` (fp16 weights, config and log; replaced when the held-out towns'
+score improves), ``<out>/log.jsonl``. The budget stops the run cleanly after a checkpoint.
+At the end the sigma calibration (per-axis scale: 68.3 % of held-out errors within one sigma)
+is fitted on the validation set and written into ``best.pt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from .bev_cache import BevCache
+from .checkpoint import load_checkpoint, save_atomic
+from .config import LossConfig, ModelConfig, model_config_from_dict, to_dict
+from .loss import pose_loss
+from .network import BevLocator, build_model
+from .network.matching import Grid, matching_loss
+from .shard_reader import STORED, DatasetReader, se2_inverse
+
+AXES = ("x", "y", "yaw")
+ONE_SIGMA = 0.6827
+
+
+class MapPairs(Dataset[dict[str, torch.Tensor]]):
+    """(sample, key) -> cached BEV, map tensors, target, has_cue (no images decoded)."""
+
+    def __init__(self, data: str | Path, bev: str | Path, seed: int) -> None:
+        self.reader = DatasetReader(data, mode="auto", seed=seed)
+        self.bev_dir = Path(bev)
+        self.cache = BevCache(bev)
+        self.count = min(len(self.reader), self.cache.count)
+        if self.count == 0:
+            raise ValueError(f"{bev}: no cached BEV grids for {data}")
+
+    def cached(self) -> int:
+        """Samples cached now (the cache may still be growing)."""
+        done = int(json.loads((self.bev_dir / "meta.json").read_text())["done"])
+        return min(len(self.reader), done)
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __getitem__(self, item: tuple[int, int]) -> dict[str, torch.Tensor]:
+        i, key = int(item[0]), int(item[1])
+        r = self.reader
+        if r.mode == "stored":
+            st = r.rows(i, tuple(STORED))
+            k = key % r.layout.perturbations
+            out = {n: np.asarray(st[n][k]) for n in ("map", "element_mask", "vector_mask", "target", "has_cue")}
+        else:
+            delta, _ = r.deviation(i, key)
+            mm = r.margin_map(i)
+            target = se2_inverse(delta)
+            enc = r.encoder()(mm.elements, mm.runs, mm.points, target)
+            out = {"map": np.asarray(enc.data, np.float32), "element_mask": np.asarray(enc.element_mask, np.float32),
+                   "vector_mask": np.asarray(enc.vector_mask, np.float32), "target": np.array(target, np.float32),
+                   "has_cue": np.array(int(bool(enc.has_cue)), np.uint8)}
+        out["bev"] = self.cache.bev(i).astype(np.float32)
+        out["sample_index"] = np.array(i, np.int64)
+        return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in out.items()}
+
+
+class FreshPairs(torch.utils.data.Sampler[tuple[int, int]]):
+    """Epoch e: a permutation of the samples cached so far (``count()``, read at the start of
+    each epoch, so training can start while the cache is still being built), from (seed, e),
+    each with deviation key e."""
+
+    def __init__(self, count: Callable[[], int], seed: int, epoch: int = 0, start: int = 0) -> None:
+        self.count, self.seed, self.epoch, self.start = count, seed, epoch, start
+
+    def __iter__(self):  # type: ignore[override]
+        while True:
+            perm = np.random.default_rng([self.seed, self.epoch]).permutation(self.count())
+            for i in perm[self.start :]:
+                yield (int(i), self.epoch)
+            self.epoch, self.start = self.epoch + 1, 0
+
+    def __len__(self) -> int:
+        return 2**62
+
+
+# The front end's modules: frozen while the head trains on cached BEV grids.
+FRONT = ("trunk", "head.vrm", "head.vfm", "head.seg")
+
+
+def _frozen_front(model: BevLocator) -> list[torch.nn.Parameter]:
+    """Freezes the front end; returns the head's parameters (the matching head, or for the
+    regression A/B the paper's reduction CNN, map encoder, transformer and pose decoder)."""
+    params = []
+    for name, p in model.named_parameters():
+        train = not any(name == f or name.startswith(f + ".") for f in FRONT)
+        p.requires_grad_(train)
+        if train:
+            params.append(p)
+    return params
+
+
+def run_head(model: BevLocator, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+    """(delta, sigma, logits) of a batch from its cached BEV; sigma and logits only for the
+    matching head."""
+    if model.head.matching is not None:
+        mo = model.head.matching(b["bev"], b["map"], b["element_mask"], b["vector_mask"])
+        return mo.delta, mo.sigma, mo.logits
+    return model.head.from_bev(b["bev"], b["map"], b["element_mask"], b["vector_mask"]).delta, None, None
+
+
+@torch.no_grad()
+def predict(model: BevLocator, loader: DataLoader, limit: int | None = None) -> dict[str, np.ndarray]:
+    model.eval()
+    outs: dict[str, list[np.ndarray]] = {"delta": [], "sigma": [], "target": [], "has_cue": [], "var": []}
+    seen = 0
+    m = model.head.matching
+    dev = next(model.parameters()).device
+    for b in loader:
+        b = {k: v.to(dev) for k, v in b.items()}
+        delta, sigma, logits = run_head(model, b)
+        if m is not None and logits is not None and sigma is not None:
+            p = torch.softmax(logits, 1)
+            mean = p @ m.coords
+            outs["var"].append((p @ (m.coords**2) - mean**2).clamp(min=0).cpu().numpy())
+            outs["sigma"].append(sigma.cpu().numpy())
+        outs["delta"].append(delta.cpu().numpy())
+        outs["target"].append(b["target"].cpu().numpy())
+        outs["has_cue"].append(b["has_cue"].cpu().numpy())
+        seen += len(b["target"])
+        if limit is not None and seen >= limit:
+            break
+    return {k: np.concatenate(v) for k, v in outs.items() if v}
+
+
+def summarize(pred: dict[str, np.ndarray]) -> dict[str, Any]:
+    err = np.abs(pred["delta"] - pred["target"])
+    err[:, 2] = np.degrees(err[:, 2])
+    init = np.abs(pred["target"]).copy()
+    init[:, 2] = np.degrees(init[:, 2])
+    cue = pred["has_cue"].reshape(-1).astype(bool)
+    out: dict[str, Any] = {"n": int(len(err)), "cue_frac": float(cue.mean())}
+    for j, a in enumerate(AXES):
+        out[f"mae_{a}"] = float(err[:, j].mean())
+        out[f"p90_{a}"] = float(np.quantile(err[:, j], 0.9))
+        out[f"init_{a}"] = float(init[:, j].mean())
+        if cue.any():
+            out[f"mae_{a}_cue"] = float(err[cue, j].mean())
+        if (~cue).any():
+            out[f"mae_{a}_nocue"] = float(err[~cue, j].mean())
+    # One number to select on: each axis relative to its initial error.
+    out["score"] = float(sum(out[f"mae_{a}"] / max(out[f"init_{a}"], 1e-9) for a in AXES) / 3)
+    return out
+
+
+def fit_sigma_scale(pred: dict[str, np.ndarray], floor: tuple[float, float, float]) -> np.ndarray:
+    """Per-axis scale s with 68.3 % of |error| within sqrt(s^2 var + floor^2)."""
+    err = np.abs(pred["delta"] - pred["target"])
+    var = pred["var"]
+    scales = []
+    for j in range(3):
+        lo, hi = 1e-3, 100.0
+        for _ in range(60):  # bisection on the coverage, monotone in s
+            s = math.sqrt(lo * hi)
+            cov = float((err[:, j] <= np.sqrt(s * s * var[:, j] + floor[j] ** 2)).mean())
+            lo, hi = (s, hi) if cov < ONE_SIGMA else (lo, s)
+        scales.append(math.sqrt(lo * hi))
+    return np.asarray(scales, np.float32)
+
+
+def coverage(pred: dict[str, np.ndarray]) -> list[float]:
+    err = np.abs(pred["delta"] - pred["target"])
+    return [float((err[:, j] <= pred["sigma"][:, j]).mean()) for j in range(3)]
+
+
+def _fp16_payload(model: BevLocator) -> dict[str, Any]:
+    sd = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
+    return {"model": sd, "model_config": to_dict(model.cfg)}
+
+
+def _git_commit() -> str | None:
+    import subprocess
+
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def data_record(folder: str | Path, used: int) -> dict[str, Any]:
+    """What the manifest records of a dataset: its seed, places, sample counts."""
+    meta = DatasetReader(folder, mode="auto").meta
+    pl = meta.get("places") or {}
+    names = pl.get("places") or []
+    places = {"count": len(names), "first": names[0], "last": names[-1], "per_place": pl.get("per_place")} if names else None
+    return {"dir": str(folder), "seed": meta.get("seed"), "places": places,
+            "map": (meta.get("map") or {}).get("name"), "samples_used": used}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--init", help="imported front end (import_onnx) or any matching checkpoint")
+    ap.add_argument("--pose-head", choices=("matching", "regression"), default=None,
+                    help="with --init: the head to train (default: the init file's)")
+    ap.add_argument("--resume", help="a last.pt or committed checkpoint to continue from")
+    ap.add_argument("--train", required=True)
+    ap.add_argument("--train-bev", required=True)
+    ap.add_argument("--val", required=True)
+    ap.add_argument("--val-bev", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--budget-min", type=float, required=True, help="stop (after a checkpoint) after this long")
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--total-samples", type=int, default=400_000, help="cosine schedule length")
+    ap.add_argument("--max-samples", type=int, default=None, help="stop after this many (the A/B's equal budget)")
+    ap.add_argument("--mean-weight", type=float, default=1.0)
+    ap.add_argument("--val-every-min", type=float, default=10.0)
+    ap.add_argument("--val-max", type=int, default=1000)
+    ap.add_argument("--checkpoint-min", type=float, default=10.0)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=1)
+    a = ap.parse_args(argv)
+    t_start = time.time()
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(a.seed)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    state: dict[str, Any] = {"step": 0, "samples": 0, "epoch": 0, "start": 0, "best": None, "log": []}
+    src = a.resume or a.init
+    if src is None:
+        print("error: give --init (imported front end) or --resume", file=sys.stderr)
+        return 2
+    ck = torch.load(src, map_location="cpu", weights_only=False) if not a.resume else load_checkpoint(src)
+    mc = dict(ck["model_config"])
+    if a.pose_head is not None and not a.resume:
+        mc["pose_head"] = a.pose_head
+    cfg: ModelConfig = model_config_from_dict(mc, f"{src}:model_config")
+    model = build_model(cfg)
+    missing, unexpected = model.load_state_dict(ck["model"], strict=False)
+    if unexpected:
+        print(f"error: {src}: weights the model does not have: {unexpected[:5]}", file=sys.stderr)
+        return 2
+    # A CUDA GPU when there is one (the same command runs there), else the CPU threads.
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    model.to(device)
+    params = _frozen_front(model)
+    opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=1e-4)
+    if a.resume:
+        if "optimizer" in ck:
+            opt.load_state_dict(ck["optimizer"])
+        state.update({k: ck["train_state"][k] for k in state if k in ck.get("train_state", {})})
+        print(f"resumed from {src} at step {state['step']} ({state['samples']} samples)")
+    elif missing:
+        print(f"initialised from {src}; fresh: {len(missing)} tensors (the head)")
+
+    train = MapPairs(a.train, a.train_bev, a.seed)
+    val = MapPairs(a.val, a.val_bev, a.seed)
+    grid = Grid.of(cfg)
+    sampler = FreshPairs(train.cached, a.seed, state["epoch"], state["start"])
+    loader = DataLoader(train, batch_size=a.batch, sampler=sampler, num_workers=a.workers,
+                        persistent_workers=a.workers > 0, prefetch_factor=4 if a.workers > 0 else None)
+    val_pairs = [(i, 0) for i in range(min(val.count, a.val_max))]
+    val_loader = DataLoader(val, batch_size=32, sampler=val_pairs, num_workers=0)
+    train_config = {"trainer": "bevloc_model.train_head", "args": vars(a), "commit": _git_commit(),
+                    "data": {"train_dir": str(a.train), "val_dir": str(a.val)}}
+
+    def provenance() -> dict[str, Any]:
+        return {"step": state["step"], "samples_seen": state["samples"],
+                "train_config": {**train_config, "train": data_record(a.train, train.cached()),
+                                 "val": data_record(a.val, len(val_pairs))}}
+
+    logf = open(out / "log.jsonl", "a")
+    warm = 200
+
+    def lr_at(samples: int) -> float:
+        step = samples / a.batch
+        f = min(1.0, (step + 1) / warm)
+        prog = min(1.0, samples / a.total_samples)
+        return a.lr * f * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * prog)))
+
+    def save_last() -> None:
+        save_atomic({**_fp16_payload(model), **provenance(), "optimizer": opt.state_dict(),
+                     "train_state": dict(state)}, out / "last.pt")
+
+    def validate() -> dict[str, Any]:
+        s = summarize(predict(model, val_loader))
+        s.update({"step": state["step"], "samples": state["samples"], "minutes": (time.time() - t_start) / 60})
+        model.train()
+        if state["best"] is None or s["score"] < state["best"]["score"]:
+            state["best"] = s
+            save_atomic({**_fp16_payload(model), **provenance(), "train_state": dict(state), "val": s},
+                        out / "best.pt")
+        logf.write(json.dumps({"val": s}) + "\n")
+        logf.flush()
+        print("val " + " ".join(f"{k}={v:.3f}" for k, v in s.items() if isinstance(v, float)), flush=True)
+        return s
+
+    model.train()
+    model.trunk.eval()
+    last_val = last_ck = time.time()
+    run_loss: list[float] = []
+    for batch in loader:
+        for g in opt.param_groups:
+            g["lr"] = lr_at(state["samples"])
+        batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=device.type == "cuda"):
+            if model.head.matching is not None:
+                mo = model.head.matching(batch["bev"], batch["map"], batch["element_mask"], batch["vector_mask"])
+                loss, parts = matching_loss(mo, batch["target"], grid, cfg.target_scale(), a.mean_weight)
+            else:  # the paper's head, for the A/B: its normalised Smooth-L1 (loss.py)
+                delta = model.head.from_bev(batch["bev"], batch["map"], batch["element_mask"], batch["vector_mask"]).delta
+                loss, *_ = pose_loss(delta, batch["target"], torch.tensor(cfg.target_scale()), LossConfig())
+                parts = {}
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 5.0)
+        opt.step()
+        state["step"] += 1
+        state["samples"] += len(batch["target"])
+        pos = state["samples"]
+        # A resumed run starts the epoch after the one in progress: fresh deviations, none
+        # repeated (the loader prefetches, so a position inside an epoch would be inexact).
+        state["epoch"], state["start"] = sampler.epoch + 1, 0
+        run_loss.append(float(loss.detach()))
+        if state["step"] % 25 == 0:
+            rec = {"step": state["step"], "samples": pos, "loss": float(np.mean(run_loss)), **parts,
+                   "lr": lr_at(pos),
+                   "minutes": (time.time() - t_start) / 60}
+            run_loss.clear()
+            logf.write(json.dumps(rec) + "\n")
+            logf.flush()
+            print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in rec.items()), flush=True)
+        now = time.time()
+        over = (now - t_start) / 60 >= a.budget_min or (a.max_samples is not None and pos >= a.max_samples)
+        if now - last_val >= a.val_every_min * 60 or over:
+            validate()
+            last_val = time.time()
+        if now - last_ck >= a.checkpoint_min * 60 or over:
+            save_last()
+            last_ck = time.time()
+        if over:
+            break
+    logf.close()
+    if model.head.matching is None:
+        return 0
+    # Calibrate sigma on the held-out towns with the best weights and store it in best.pt.
+    best = load_checkpoint(out / "best.pt")
+    model.load_state_dict(best["model"])
+    model.to(device)
+    m = model.head.matching
+    assert m is not None
+    floor = (0.02, 0.02, math.radians(0.05))
+    m.sigma_floor.copy_(torch.tensor(floor, device=device))
+    m.sigma_scale.fill_(1.0)
+    pred = predict(model, val_loader)
+    m.sigma_scale.copy_(torch.from_numpy(fit_sigma_scale(pred, floor)).to(device))
+    cov = coverage(predict(model, val_loader))
+    best_state = dict(best["train_state"])
+    save_atomic({**_fp16_payload(model), **{k: best[k] for k in ("step", "samples_seen", "train_config") if k in best},
+                 "train_state": best_state, "val": best["val"],
+                 "sigma_calibration": {"scale": m.sigma_scale.tolist(), "floor": list(floor), "coverage_val": cov}},
+                out / "best.pt")
+    print(f"sigma scale {m.sigma_scale.tolist()} -> coverage on val {cov}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# The matching model's whole chain, one command (model/README.md, "Heads"): data, import of the
+# shipped front end, BEV caches, train or resume the head within a time budget, export with the
+# parity gate, int8, evaluation on Tokyo, and shipping through the gate (ship.sh refuses an
+# artifact worse than the shipped one on today's Tokyo pairs).
+#
+#   bash model/scripts/chain.sh --budget-min 60 [--resume model/checkpoints/matching.pt]
+#        [--data data] [--train-count 16000] [--no-ship]
+#
+# Deterministic and resumable: datasets and caches keep every finished shard or block, the
+# trainer continues from --resume. On a CUDA machine the same command runs; torch picks the
+# device in train_head (bf16 where the GPU has it). Needs the model venv (torch) and cargo.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+budget=60; resume=""; data=data; count=16000; ship=1
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --budget-min) budget="$2"; shift 2;;
+    --resume) resume="$2"; shift 2;;
+    --data) data="$2"; shift 2;;
+    --train-count) count="$2"; shift 2;;
+    --no-ship) ship=0; shift;;
+    *) echo "chain.sh: unknown argument $1" >&2; exit 2;;
+  esac
+done
+py=python3
+[ -x /work/venv/bin/python ] && py=/work/venv/bin/python
+
+cargo build --release -p bevloc-board
+B=target/release/bevloc
+T=runtime/map/maps/tokyo_tier4/lanelet2_map.osm
+[ -f "$data/towns-val/index.json" ] || $B dataset --towns val --places 100 --count 2000 --seed 200 --perturbations 1 --out "$data/towns-val" --threads 2
+[ -f "$data/tokyo-test/index.json" ] || $B dataset --map $T --split all --count 1000 --seed 300 --perturbations 1 --out "$data/tokyo-test" --threads 2
+[ -f "$data/towns-train/index.json" ] || $B dataset --towns train --places 2000 --count "$count" --seed 100 --out "$data/towns-train" --threads 2
+
+$py -m bevloc_model.import_onnx --bundle model/artifacts/edge/f32 --out runs/imported.pt
+$py -m bevloc_model.bev_cache --data "$data/towns-val" --out "$data/towns-val.bev"
+# The training cache grows while the head trains on what is cached so far.
+$py -m bevloc_model.bev_cache --data "$data/towns-train" --out "$data/towns-train.bev" --threads 1 &
+cache_pid=$!
+until [ -f "$data/towns-train.bev/meta.json" ]; do sleep 5; done
+init=(--init runs/imported.pt)
+[ -n "$resume" ] && init=(--resume "$resume")
+$py -m bevloc_model.train_head "${init[@]}" --train "$data/towns-train" --train-bev "$data/towns-train.bev" \
+    --val "$data/towns-val" --val-bev "$data/towns-val.bev" --out runs/matching --budget-min "$budget"
+kill "$cache_pid" 2>/dev/null || true
+# The committed checkpoint: replaced only when the held-out towns' score improved.
+$py - <<'EOF'
+import shutil, torch
+from pathlib import Path
+new = torch.load("runs/matching/best.pt", weights_only=False)
+dst = Path("model/checkpoints/matching.pt")
+old = torch.load(dst, weights_only=False) if dst.exists() else None
+if old is None or new["val"]["score"] < old["val"]["score"]:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy("runs/matching/best.pt", dst)
+    shutil.copy("runs/matching/log.jsonl", dst.with_suffix(".log.jsonl"))
+    print(f"checkpoint: {dst} replaced (val score {new['val']['score']:.4f})")
+else:
+    print(f"checkpoint: kept {dst} (val score {old['val']['score']:.4f} <= {new['val']['score']:.4f})")
+EOF
+[ "$ship" = 1 ] && PY="$py" bash model/scripts/ship.sh runs/matching/best.pt edge "$data"

@@ -1,0 +1,157 @@
+"""The matching head's geometry: a BEV that *is* the map seen from a known true pose must score
+highest at that pose's hypothesis, and the readout must interpolate between cells."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from bevloc_model.config import ModelConfig, load_model_config
+from bevloc_model.network.matching import Grid, MapSplat, MatchingHead, soft_target, unfold_index
+
+from conftest import CONFIGS
+
+
+def _cfg() -> ModelConfig:
+    cfg = load_model_config(CONFIGS / "edge.toml")
+    return dataclasses.replace(cfg, pose_head="matching")
+
+
+def _map_tensor(lines: list[tuple[float, float, float, float, int]], cfg: ModelConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """Polylines (x0, y0, x1, y1, class) cut into <= 1 m vectors, one element per line."""
+    m = torch.zeros(1, cfg.map_elements, cfg.map_vectors, cfg.map_attrs)
+    vm = torch.zeros(1, cfg.map_elements, cfg.map_vectors)
+    for e, (x0, y0, x1, y1, cls) in enumerate(lines):
+        n = max(1, math.ceil(math.hypot(x1 - x0, y1 - y0)))
+        for v in range(n):
+            a, b = v / n, (v + 1) / n
+            m[0, e, v] = torch.tensor([(x0 + a * (x1 - x0)) / 30, (y0 + a * (y1 - y0)) / 15,
+                                       (x0 + b * (x1 - x0)) / 30, (y0 + b * (y1 - y0)) / 15,
+                                       0.5, cls / 4, float(v == 0), float(v == n - 1)])
+            vm[0, e, v] = 1
+    return m, vm
+
+
+def _scene() -> list[tuple[float, float, float, float, int]]:
+    # Two dividers, a boundary, a stop line and a few short dashes: every axis is constrained.
+    return [(-28, 1.7, 28, 1.7, 1), (-28, -1.8, 28, -1.8, 1), (-28, 5.3, 28, 5.3, 0),
+            (8.0, -5.0, 8.0, 5.0, 2), (-12, -5.2, -9, -5.2, 1), (-3, -5.2, 0, -5.2, 1), (5, -5.2, 7, -5.2, 1)]
+
+
+def _in_true_frame(lines: list[tuple[float, float, float, float, int]], t: tuple[float, float, float]):
+    """The lines, given in the initial frame, expressed in the true frame: q = R(-yaw)(p - t)."""
+    c, s = math.cos(t[2]), math.sin(t[2])
+
+    def tr(x: float, y: float) -> tuple[float, float]:
+        dx, dy = x - t[0], y - t[1]
+        return c * dx + s * dy, -s * dx + c * dy
+
+    return [(*tr(x0, y0), *tr(x1, y1), k) for x0, y0, x1, y1, k in lines]
+
+
+def _identity_head(cfg: ModelConfig) -> tuple[MatchingHead, MapSplat]:
+    head = MatchingHead(cfg, 5).eval()
+    head.export_form = True
+    return head, MapSplat(cfg)
+
+
+def _bev_of(splat: MapSplat, cfg: ModelConfig, lines) -> torch.Tensor:
+    """The true-frame raster cropped to the BEV grid: a perfect BEV feature map."""
+    m, vm = _map_tensor(lines, cfg)
+    g = Grid.of(cfg)
+    r = splat(m, vm, torch.ones(1, cfg.map_elements))
+    return r[:, :, g.shift_rows : g.shift_rows + cfg.bev.rows, g.shift_cols : g.shift_cols + cfg.bev.cols]
+
+
+@pytest.mark.parametrize("truth", [(1.0, -0.5, math.radians(1.0)), (-1.5, 0.5, math.radians(-1.5)),
+                                   (0.0, 0.0, 0.0), (2.0, 1.0, math.radians(2.0))])
+def test_correlation_peaks_at_the_true_pose(truth: tuple[float, float, float]) -> None:
+    cfg = _cfg()
+    head, splat = _identity_head(cfg)
+    bev = _bev_of(splat, cfg, _in_true_frame(_scene(), truth))
+    m, vm = _map_tensor(_scene(), cfg)
+    mapf = splat(m, vm, torch.ones(1, cfg.map_elements)).reshape(1, 5, -1)
+    # The BEV branch without its convs: rotate the raw raster channels.
+    n = cfg.bev.rows * cfg.bev.cols
+    flat = torch.cat([bev.reshape(1, 5, n), torch.zeros(1, 5, 1)], 2)
+    acc = sum(torch.index_select(flat, 2, head.rot_index[:, t].reshape(-1)).reshape(1, 5, -1, n) * head.rot_weight[:, t]
+              for t in range(4))
+    rotated = acc.permute(0, 2, 1, 3).reshape(1, head.grid.yaw_steps, -1)
+    logits = head.scores(rotated, mapf)
+    best = head.coords[int(torch.argmax(logits))]
+    assert torch.allclose(best, torch.tensor(truth, dtype=torch.float32), atol=1e-4), (best, truth)
+
+
+def test_unfold_moves_forward_up_the_rows() -> None:
+    cfg = _cfg()
+    g = Grid.of(cfg)
+    idx = unfold_index(cfg).reshape(cfg.bev.rows * cfg.bev.cols, g.shifts)
+    cols_ext = cfg.bev.cols + 2 * g.shift_cols
+    centre = g.shifts // 2
+    # BEV cell 0 at zero shift is widened cell (sr, sc); a +1 cell x shift is one row up.
+    assert int(idx[0, centre]) == g.shift_rows * cols_ext + g.shift_cols
+    assert int(idx[0, centre + (2 * g.shift_cols + 1)]) == (g.shift_rows - 1) * cols_ext + g.shift_cols
+    assert int(idx[0, centre + 1]) == g.shift_rows * cols_ext + g.shift_cols - 1
+
+
+def test_soft_target_is_a_distribution_at_the_truth() -> None:
+    cfg = _cfg()
+    g = Grid.of(cfg)
+    t = torch.tensor([[0.3, -0.7, math.radians(0.8)], [5.0, 5.0, 1.0]])
+    w = soft_target(g, t)
+    assert torch.allclose(w.sum(1), torch.ones(2))
+    mean = w @ g.coords()
+    assert torch.allclose(mean[0], t[0], atol=1e-5)
+    # Out of range: clamped onto the corner hypothesis.
+    assert torch.allclose(mean[1], torch.tensor([2.0, 1.0, math.radians(2.0)]), atol=1e-5)
+
+
+def test_readout_interpolates_and_flat_posterior_has_large_sigma() -> None:
+    cfg = _cfg()
+    head = MatchingHead(cfg, 32).eval()
+    g = head.grid
+    tgt = torch.tensor([[0.25, 0.1, math.radians(0.3)]])
+    logits = torch.log(soft_target(g, tgt) + 1e-12)
+    out = head.readout(logits)
+    assert torch.allclose(out.delta, tgt, atol=1e-4)
+    # Flat along x only: sigma_x near the uniform's 2 m / sqrt(3) spread, y and yaw small.
+    flat = torch.log(soft_target(g, torch.tensor([[0.0, 0.1, 0.0]])) + 1e-12).reshape(g.yaw_steps, -1, 2 * g.shift_cols + 1)
+    flat = torch.logsumexp(flat, dim=1, keepdim=True).expand_as(flat).reshape(1, -1)
+    s = head.readout(flat).sigma[0]
+    assert float(s[0]) > 1.0 and float(s[1]) < 0.3 and float(s[2]) < math.radians(0.3)
+
+
+def test_head_runs_and_backpropagates() -> None:
+    cfg = _cfg()
+    head = MatchingHead(cfg, 32).train()
+    bev = torch.randn(2, 32, cfg.bev.rows, cfg.bev.cols)
+    m, vm = _map_tensor(_scene(), cfg)
+    out = head(bev, m.expand(2, -1, -1, -1), torch.ones(2, cfg.map_elements), vm.expand(2, -1, -1))
+    assert out.delta.shape == (2, 3) and out.sigma.shape == (2, 3)
+    assert np.isfinite(out.logits.detach().numpy()).all()
+    out.logits.sum().backward()
+    assert head.bev_net[0].weight.grad is not None and head.map_net[0].weight.grad is not None
+
+
+def test_training_and_export_forms_agree() -> None:
+    """grid_sample + FFT + compacted splat (training) == Gather taps + unfold MatMul + dense
+    splat (the exported graph)."""
+    cfg = _cfg()
+    torch.manual_seed(0)
+    head = MatchingHead(cfg, 32).eval()
+    bev = torch.randn(2, 32, cfg.bev.rows, cfg.bev.cols)
+    m, vm = _map_tensor(_scene(), cfg)
+    m, vm = m.expand(2, -1, -1, -1).clone(), vm.expand(2, -1, -1).clone()
+    vm[1, 0] = 0  # the samples differ in their vector counts
+    with torch.no_grad():
+        em = torch.ones(2, cfg.map_elements)
+        train = head(bev, m, em, vm)
+        head.export_form = True
+        export = head(bev, m, em, vm)
+    scale = float(export.logits.abs().max())
+    assert float((train.logits - export.logits).abs().max()) <= 1e-4 * max(scale, 1.0)
+    assert torch.allclose(train.delta, export.delta, atol=1e-4)

@@ -1,0 +1,62 @@
+"""train_head end to end on a synthetic dataset: trains, validates, writes fp16 checkpoints
+under the size limit, calibrates sigma, and resumes where it stopped."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from bevloc_model.checkpoint import load_checkpoint
+from bevloc_model.config import to_dict
+from bevloc_model.train_head import fit_sigma_scale, main
+from synth_shards import make_dataset
+
+BUNDLE = Path(__file__).resolve().parents[1] / "artifacts" / "edge" / "f32"
+
+
+def _fake_cache(folder: Path, count: int, seed: int) -> Path:
+    """A BEV cache of random grids (the trainer does not care where they came from)."""
+    folder.mkdir(parents=True)
+    shape = (count, 32, 120, 60)
+    arr = np.memmap(folder / "bev.f16", dtype=np.float16, mode="w+", shape=shape)
+    arr[:] = np.random.default_rng(seed).normal(size=shape).astype(np.float16)
+    arr.flush()
+    (folder / "meta.json").write_text(json.dumps({"shape": list(shape), "done": count, "bundle_sha256": {}}))
+    return folder
+
+
+@pytest.mark.skipif(not (BUNDLE / "manifest.json").exists(), reason="no shipped f32 bundle")
+def test_trains_checkpoints_calibrates_and_resumes(tmp_path: Path) -> None:
+    from bevloc_model.import_onnx import import_bundle
+
+    cfg, sd = import_bundle(BUNDLE, "matching")
+    init = tmp_path / "init.pt"
+    torch.save({"model_config": to_dict(cfg), "model": sd}, init)
+    data = make_dataset(tmp_path / "ds", n=8, k=2, shard_size=4)
+    cache = _fake_cache(tmp_path / "ds.bev", 8, 0)
+    out = tmp_path / "run"
+    common = ["--train", str(data), "--train-bev", str(cache), "--val", str(data), "--val-bev", str(cache),
+              "--out", str(out), "--batch", "2", "--workers", "0", "--val-max", "4", "--threads", "2"]
+    assert main(["--init", str(init), "--budget-min", "100", "--max-samples", "4", *common]) == 0
+    best = load_checkpoint(out / "best.pt")
+    assert best["model"]["head.matching.map_net.0.weight"].dtype == torch.float16
+    assert (out / "best.pt").stat().st_size < 15e6
+    cal = best["sigma_calibration"]
+    assert len(cal["scale"]) == 3 and all(s > 0 for s in cal["scale"])
+    last = load_checkpoint(out / "last.pt")
+    assert last["train_state"]["samples"] == 4
+    assert main(["--resume", str(out / "last.pt"), "--budget-min", "100", "--max-samples", "8", *common]) == 0
+    assert load_checkpoint(out / "last.pt")["train_state"]["samples"] == 8
+
+
+def test_sigma_scale_gives_one_sigma_coverage() -> None:
+    g = np.random.default_rng(0)
+    var = g.uniform(0.01, 1.0, (4000, 3))
+    err = np.abs(g.normal(size=(4000, 3)) * np.sqrt(var) * 2.0)  # true sigma = 2 x the posterior's
+    pred = {"delta": err, "target": np.zeros_like(err), "var": var}
+    s = fit_sigma_scale(pred, (0.0, 0.0, 0.0))
+    assert np.allclose(s, 2.0, rtol=0.08), s
