@@ -24,8 +24,12 @@ echo "-- the runtime's tests under qemu-aarch64-static"
 # and allocation tests and the int8 golden. Kept: every unit test, the bundle error tests, the
 # f32 golden parity with onnxruntime's vectors (1e-4) and the head's bit-identity on one and
 # two threads (199 s here). The pipeline runs end to end below, on the release build.
+# The three sigma tests (runtime/infer/tests/sigma.rs) run whole golden frames as well; what
+# they check (reading the decoder's second output) does not depend on the target, and CI runs
+# them natively.
 skip=(int8 steady_state_allocations the_same_inputs_give_the_same_bits a_missing_camera
-    nan_and_off_map too_few_map_elements frames_of_the_wrong_size a_rig_that_is_not yuyv_and_mjpeg)
+    nan_and_off_map too_few_map_elements frames_of_the_wrong_size a_rig_that_is_not yuyv_and_mjpeg
+    a_head_with_sigma_reports_it a_negative_or_nan_sigma a_head_without_sigma)
 cargo test --quiet --target "$target" \
     -p bevloc-calib -p bevloc-preprocess -p bevloc-map -p bevloc-capture -p bevloc-infer -p bevloc-runtime \
     -- "${skip[@]/#/--skip=}"
