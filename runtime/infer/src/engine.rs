@@ -397,9 +397,9 @@ impl HeadRunner {
         features: &[TValue],
         worker: Option<&Worker>,
     ) -> Result<[f32; 3], InferError> {
-        self.check_features(features)?;
-        // A failed run must not leave the previous frame's sigma behind.
+        // A failed run, bad features included, must not leave the previous frame's sigma behind.
         self.sigma = None;
+        self.check_features(features)?;
         let Some(w) = worker else {
             return self.run_with(features, &mut plain);
         };
@@ -445,8 +445,8 @@ impl HeadRunner {
         features: &[TValue],
         exec: Exec<'_>,
     ) -> Result<[f32; 3], InferError> {
-        self.check_features(features)?;
         self.sigma = None;
+        self.check_features(features)?;
         let t_head = Instant::now();
         let front = &mut self.front;
         run_views(0, features, &mut front.views, &mut front.topviews, exec)?;
