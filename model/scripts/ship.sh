@@ -37,4 +37,4 @@ for v in f32 int8-qop; do
   cp "$exp/eval-tokyo-$v"/{metrics.json,metrics.md,error_cdf.png} "$dst/$v/"
 done
 du -sh "$dst"
-python3 model/scripts/check_artifacts.py "$dst"
+$py model/scripts/check_artifacts.py "$dst"
