@@ -74,8 +74,10 @@ fn profile_lists_the_operators_of_every_graph() {
     let nodes = bevloc(&["profile", "--runs", "1", "--nodes", "--top", "400"]);
     let (stdout, stderr) = text(&nodes);
     assert!(nodes.status.success(), "{stderr}");
-    assert!(stdout.contains("/map_encoder/"), "{stdout}");
-    assert!(stdout.contains("/transformer/encoder.0/"), "{stdout}");
+    // The shipped head is the matching volume: its map splat and the map and BEV conv stacks.
+    assert!(stdout.contains("/matching/splat/"), "{stdout}");
+    assert!(stdout.contains("/matching/map_net/"), "{stdout}");
+    assert!(stdout.contains("/matching/bev_net/"), "{stdout}");
     let bad = bevloc(&["profile", "--runs", "0"]);
     assert_eq!(bad.status.code(), Some(2));
 }

@@ -193,6 +193,25 @@ def coverage(pred: dict[str, np.ndarray]) -> list[float]:
     return [float((err[:, j] <= pred["sigma"][:, j]).mean()) for j in range(3)]
 
 
+SIGMA_FLOOR = (0.02, 0.02, math.radians(0.05))  # m, m, rad: below what the grid resolves
+
+
+def calibrate_sigma(model: BevLocator, val_loader: DataLoader) -> dict[str, Any]:
+    """Fits the matching head's per-axis sigma scale on held-out pairs (68.3 % of errors
+    within one sigma) and stores it in the head; returns the record for the checkpoint."""
+    m = model.head.matching
+    if m is None:
+        raise ValueError("sigma calibration needs the matching head")
+    dev = m.sigma_scale.device
+    m.sigma_floor.copy_(torch.tensor(SIGMA_FLOOR, device=dev))
+    m.sigma_scale.fill_(1.0)
+    pred = predict(model, val_loader)
+    m.sigma_scale.copy_(torch.from_numpy(fit_sigma_scale(pred, SIGMA_FLOOR)).to(dev))
+    cov = coverage(predict(model, val_loader))
+    return {"scale": m.sigma_scale.tolist(), "floor": list(SIGMA_FLOOR), "coverage_val": cov,
+            "pairs": int(len(pred["delta"]))}
+
+
 def _fp16_payload(model: BevLocator) -> dict[str, Any]:
     sd = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
     return {"model": sd, "model_config": to_dict(model.cfg)}
@@ -369,20 +388,12 @@ def main(argv: list[str] | None = None) -> int:
     best = load_checkpoint(out / "best.pt")
     model.load_state_dict(best["model"])
     model.to(device)
-    m = model.head.matching
-    assert m is not None
-    floor = (0.02, 0.02, math.radians(0.05))
-    m.sigma_floor.copy_(torch.tensor(floor, device=device))
-    m.sigma_scale.fill_(1.0)
-    pred = predict(model, val_loader)
-    m.sigma_scale.copy_(torch.from_numpy(fit_sigma_scale(pred, floor)).to(device))
-    cov = coverage(predict(model, val_loader))
+    calib = calibrate_sigma(model, val_loader)
     best_state = dict(best["train_state"])
     save_atomic({**_fp16_payload(model), **{k: best[k] for k in ("step", "samples_seen", "train_config") if k in best},
-                 "train_state": best_state, "val": best["val"],
-                 "sigma_calibration": {"scale": m.sigma_scale.tolist(), "floor": list(floor), "coverage_val": cov}},
+                 "train_state": best_state, "val": best["val"], "sigma_calibration": calib},
                 out / "best.pt")
-    print(f"sigma scale {m.sigma_scale.tolist()} -> coverage on val {cov}")
+    print(f"sigma scale {calib['scale']} -> coverage on val {calib['coverage_val']}")
     return 0
 
 

@@ -30,6 +30,21 @@ for v in f32 int8-qop; do
     python3 model/scripts/ship_gate.py "$exp/eval-tokyo-$v/metrics.json" "$exp/eval-tokyo-shipped-$v/metrics.json"
   fi
 done
+# The budget: every shipped bundle together under 40 MB (the repository standard), checked
+# before anything is replaced.
+files=()
+for v in f32 int8-qop; do
+  files+=("$exp/$v"/{trunk.onnx,view.onnx,head.onnx,manifest.json,golden.safetensors})
+  files+=("$exp/eval-tokyo-$v"/{metrics.json,metrics.md,error_cdf.png})
+done
+new_bytes=$(cat "${files[@]}" | wc -c)
+other_bytes=$(find model/artifacts -type f ! -path "$dst/*" -print0 | xargs -0 cat | wc -c)
+limit=$((40 * 1000 * 1000))
+echo "size: candidate $new_bytes B + other shipped $other_bytes B (limit $limit B)"
+if [ $((new_bytes + other_bytes)) -gt "$limit" ]; then
+  echo "refused: the shipped artifacts would be $((new_bytes + other_bytes)) B, over the 40 MB budget" >&2
+  exit 1
+fi
 rm -rf "$dst"; mkdir -p "$dst"
 for v in f32 int8-qop; do
   mkdir -p "$dst/$v"

@@ -125,6 +125,20 @@ def test_readout_interpolates_and_flat_posterior_has_large_sigma() -> None:
     assert float(s[0]) > 1.0 and float(s[1]) < 0.3 and float(s[2]) < math.radians(0.3)
 
 
+def test_readout_blends_the_peak_window_with_the_full_mean_by_its_mass() -> None:
+    """Two modes, 0.7 at the truth and 0.3 two metres ahead: the window around the peak reads
+    the truth, and the 0.3 outside it pulls the pose by 0.3 of the full mean's offset."""
+    cfg = _cfg()
+    head = MatchingHead(cfg, 32).eval()
+    g = head.grid
+    near, far = torch.tensor([[0.0, 0.5, 0.0]]), torch.tensor([[2.0, 0.5, 0.0]])
+    p = 0.7 * soft_target(g, near) + 0.3 * soft_target(g, far)
+    out = head.readout(torch.log(p + 1e-12))
+    assert torch.allclose(out.window_mean, near, atol=1e-4)
+    full = 0.7 * near + 0.3 * far
+    assert torch.allclose(out.delta, 0.7 * near + 0.3 * full, atol=1e-4)
+
+
 def test_head_runs_and_backpropagates() -> None:
     cfg = _cfg()
     head = MatchingHead(cfg, 32).train()

@@ -1,5 +1,5 @@
 """train_head end to end on a synthetic dataset: trains, validates, writes fp16 checkpoints
-under the size limit, calibrates sigma, and resumes where it stopped."""
+under the size limit, calibrates sigma, resumes where it stopped, and re-calibrates."""
 
 from __future__ import annotations
 
@@ -51,6 +51,17 @@ def test_trains_checkpoints_calibrates_and_resumes(tmp_path: Path) -> None:
     assert last["train_state"]["samples"] == 4
     assert main(["--resume", str(out / "last.pt"), "--budget-min", "100", "--max-samples", "8", *common]) == 0
     assert load_checkpoint(out / "last.pt")["train_state"]["samples"] == 8
+    # Re-validation and sigma re-calibration of a checkpoint (bevloc_model.calibrate): the
+    # weights stay, the held-out record and the resumable best are measured again.
+    from bevloc_model.calibrate import main as calibrate
+
+    recal = tmp_path / "recal.pt"
+    assert calibrate(["--checkpoint", str(out / "best.pt"), "--val", str(data), "--val-bev", str(cache),
+                      "--out", str(recal), "--val-max", "4"]) == 0
+    rc = load_checkpoint(recal)
+    assert torch.equal(rc["model"]["head.matching.map_net.0.weight"], best["model"]["head.matching.map_net.0.weight"])
+    assert rc["sigma_calibration"]["pairs"] == 4 and rc["train_state"]["best"] == rc["val"]
+    assert rc["val"]["n"] == 4
 
 
 def test_sigma_scale_gives_one_sigma_coverage() -> None:

@@ -23,7 +23,7 @@ rotations, FFT for the correlation); ``model/tests/test_matching.py`` checks the
   the map features into every whole-cell shift and one MatMul scores all hypotheses.
 - the readout: softmax over all hypotheses; the pose is the posterior mean within
   +-``window`` cells of the peak (sub-cell precision, no pull towards the centre from far
-  modes); sigma is the full posterior's standard deviation per axis, times a per-axis scale
+  modes), blended with the full posterior mean by the mass outside the window; sigma is the full posterior's standard deviation per axis, times a per-axis scale
   fitted on held-out towns (``sigma_scale``, ``sigma_floor``), so a frame whose posterior is
   flat along the road reports that it does not know.
 
@@ -158,7 +158,7 @@ class MapSplat(nn.Module):
 
 def rotation_taps(cfg: ModelConfig) -> tuple[torch.Tensor, torch.Tensor]:
     """Bilinear taps of ``F_psi(p) = F(R(-psi) p)`` on the BEV grid for every yaw hypothesis:
-    index i64 [K, 4, N] into the flat grid with one zero row appended (index N), weight f32
+    index i32 [K, 4, N] (int32: the exported Gather constants are half the size of int64's) into the flat grid with one zero row appended (index N), weight f32
     [K, 4, N]. Taps outside the grid point at the zero row with weight 0."""
     b, g = cfg.bev, Grid.of(cfg)
     n = b.rows * b.cols
@@ -179,7 +179,7 @@ def rotation_taps(cfg: ModelConfig) -> tuple[torch.Tensor, torch.Tensor]:
         for dr, dc, w in ((0, 0, (1 - ar) * (1 - ac)), (0, 1, (1 - ar) * ac), (1, 0, ar * (1 - ac)), (1, 1, ar * ac)):
             rr, cc = r0 + dr, c0 + dc
             ok = (rr >= 0) & (rr < b.rows) & (cc >= 0) & (cc < b.cols)
-            k_idx.append(torch.where(ok, rr * b.cols + cc, torch.full_like(rr, n)).long())
+            k_idx.append(torch.where(ok, rr * b.cols + cc, torch.full_like(rr, n)).int())
             k_w.append(torch.where(ok, w, torch.zeros_like(w)).float())
         idx.append(torch.stack(k_idx))
         wts.append(torch.stack(k_w))
@@ -206,7 +206,7 @@ def sample_grid(cfg: ModelConfig) -> torch.Tensor:
 
 
 def unfold_index(cfg: ModelConfig) -> torch.Tensor:
-    """i64 [N * S]: for BEV cell n (row-major) and shift s (x-major, then y), the flat index of
+    """i32 [N * S] (half the bundle bytes of int64): for BEV cell n (row-major) and shift s (x-major, then y), the flat index of
     cell ``p_n + t_s`` in the widened map grid, laid out n-major so that the gathered map
     features reshape to [B, D * N, S] without a transpose."""
     b, g = cfg.bev, Grid.of(cfg)
@@ -218,7 +218,7 @@ def unfold_index(cfg: ModelConfig) -> torch.Tensor:
     # x + t_x is x_max_ext - (r + sr - i + 0.5) cell: a shift forward moves up the rows.
     rows = r.unsqueeze(1) + g.shift_rows - i.unsqueeze(0)
     cols = c.unsqueeze(1) + g.shift_cols - j.unsqueeze(0)
-    return (rows * cols_ext + cols).reshape(-1)
+    return (rows * cols_ext + cols).reshape(-1).int()
 
 
 def _conv_stack(cin: int, widths: tuple[int, ...], cout: int, norm: bool) -> nn.Sequential:
@@ -234,10 +234,10 @@ def _conv_stack(cin: int, widths: tuple[int, ...], cout: int, norm: bool) -> nn.
 
 
 class MatchingOutput(NamedTuple):
-    delta: torch.Tensor  # [B, 3] m, m, rad: the posterior mean around the peak
+    delta: torch.Tensor  # [B, 3] m, m, rad: the blend of the window mean and the full mean
     sigma: torch.Tensor  # [B, 3] m, m, rad: calibrated posterior standard deviation
     logits: torch.Tensor  # [B, hypotheses]
-    window_mean: torch.Tensor  # [B, 3] == delta (kept apart for the loss)
+    window_mean: torch.Tensor  # [B, 3] the posterior mean around the peak (the loss's L1)
 
 
 class MatchingHead(nn.Module):
@@ -332,9 +332,16 @@ class MatchingHead(nn.Module):
         at = self.units[peak]  # [B, 3]
         near = (torch.abs(self.units.unsqueeze(0) - at.unsqueeze(1)) <= self.window + 0.5).all(-1)
         pw = p * near.to(p.dtype)
-        delta = (pw @ self.coords) / pw.sum(1, keepdim=True)
+        mass = pw.sum(1, keepdim=True)
+        window_mean = (pw @ self.coords) / mass
+        # The blend: the window's mean weighted by the posterior mass inside it, the full mean
+        # by the rest. A sharp peak reads as the window (no pull from far modes); a flat
+        # posterior (no cue along the road) falls back towards the full mean instead of one
+        # arbitrary peak. Better on every axis than either alone on the held-out towns
+        # (model/scripts/readout_study.py, model/README.md "Heads").
+        delta = mass * window_mean + (1.0 - mass) * mean
         sigma = torch.sqrt(var * self.sigma_scale**2 + self.sigma_floor**2)
-        return MatchingOutput(delta, sigma, logits, delta)
+        return MatchingOutput(delta, sigma, logits, window_mean)
 
     def forward(self, bev: torch.Tensor, m: torch.Tensor, element_mask: torch.Tensor,
                 vector_mask: torch.Tensor) -> MatchingOutput:

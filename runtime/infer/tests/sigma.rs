@@ -1,7 +1,8 @@
 //! A head with the second output `sigma` (the network's per-axis one-sigma of `delta`): the
 //! decoder is cut to both outputs, the delta is unchanged and the sigma is reported; an
-//! unusable sigma rejects the frame. No shipped bundle has a sigma yet, so the test writes
-//! one: the shipped f32 head with `sigma = |delta| + offset` appended.
+//! unusable sigma rejects the frame. The test writes a sigma whose values it knows: the
+//! shipped f32 head with `sigma = |delta| + offset` as its sigma output (replacing the
+//! network's own where the shipped head has one).
 
 use std::path::{Path, PathBuf};
 
@@ -16,9 +17,11 @@ fn shipped() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../model/artifacts/edge/f32")
 }
 
-/// A copy of the shipped f32 bundle whose head also outputs `sigma = |delta| + offset`, with
-/// its manifest updated to match (outputs, size, hash).
-fn sigma_bundle(offset: f32) -> tempfile::TempDir {
+/// A copy of the shipped f32 bundle whose head graph is edited by `edit` (its own sigma output,
+/// if it has one, already removed from the outputs and renamed out of the way), with its
+/// manifest updated to match (outputs, size, hash). `with_sigma`: the edited head outputs
+/// `sigma`.
+fn edited_bundle(edit: impl FnOnce(&mut pb::GraphProto), with_sigma: bool) -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
     for f in ["trunk.onnx", "view.onnx", "golden.safetensors"] {
         std::fs::copy(shipped().join(f), dir.path().join(f)).unwrap();
@@ -26,27 +29,13 @@ fn sigma_bundle(offset: f32) -> tempfile::TempDir {
     let bytes = std::fs::read(shipped().join("head.onnx")).unwrap();
     let mut model = pb::ModelProto::decode(bytes.as_slice()).unwrap();
     let graph = model.graph.as_mut().unwrap();
-    graph.initializer.push(pb::TensorProto {
-        name: "sigma_offset".into(),
-        data_type: pb::tensor_proto::DataType::Float as i32,
-        float_data: vec![offset],
-        ..Default::default()
-    });
-    let node = |op: &str, inputs: &[&str], output: &str| pb::NodeProto {
-        name: format!("test/{output}"),
-        op_type: op.into(),
-        input: inputs.iter().map(|s| s.to_string()).collect(),
-        output: vec![output.into()],
-        ..Default::default()
-    };
-    graph.node.push(node("Abs", &["delta"], "sigma_abs"));
-    graph
-        .node
-        .push(node("Add", &["sigma_abs", "sigma_offset"], "sigma"));
-    let mut out = graph.output[0].clone();
-    assert_eq!(out.name, "delta");
-    out.name = "sigma".into();
-    graph.output.push(out);
+    graph.output.retain(|o| o.name != "sigma");
+    for n in graph.node.iter_mut() {
+        for o in n.output.iter_mut().filter(|o| *o == "sigma") {
+            *o = "sigma_network".into();
+        }
+    }
+    edit(graph);
     let head = model.encode_to_vec();
     std::fs::write(dir.path().join("head.onnx"), &head).unwrap();
     let text = std::fs::read_to_string(shipped().join("manifest.json")).unwrap();
@@ -58,12 +47,44 @@ fn sigma_bundle(offset: f32) -> tempfile::TempDir {
         .map(|b| format!("{b:02x}"))
         .collect::<String>()
         .into();
-    h["outputs"]
-        .as_array_mut()
-        .unwrap()
-        .push(serde_json::json!({"name": "sigma", "dtype": "float32", "shape": [1, 3]}));
+    let outputs = h["outputs"].as_array_mut().unwrap();
+    outputs.retain(|o| o["name"] != "sigma");
+    if with_sigma {
+        outputs.push(serde_json::json!({"name": "sigma", "dtype": "float32", "shape": [1, 3]}));
+    }
     std::fs::write(dir.path().join("manifest.json"), v.to_string()).unwrap();
     dir
+}
+
+/// The shipped f32 head with `sigma = |delta| + offset` as its sigma output: values the test
+/// knows (in place of the network's own where the shipped head has one).
+fn sigma_bundle(offset: f32) -> tempfile::TempDir {
+    edited_bundle(
+        |graph| {
+            graph.initializer.push(pb::TensorProto {
+                name: "sigma_offset".into(),
+                data_type: pb::tensor_proto::DataType::Float as i32,
+                float_data: vec![offset],
+                ..Default::default()
+            });
+            let node = |op: &str, inputs: &[&str], output: &str| pb::NodeProto {
+                name: format!("test/{output}"),
+                op_type: op.into(),
+                input: inputs.iter().map(|s| s.to_string()).collect(),
+                output: vec![output.into()],
+                ..Default::default()
+            };
+            graph.node.push(node("Abs", &["delta"], "sigma_abs"));
+            graph
+                .node
+                .push(node("Add", &["sigma_abs", "sigma_offset"], "sigma"));
+            let mut out = graph.output[0].clone();
+            assert_eq!(out.name, "delta");
+            out.name = "sigma".into();
+            graph.output.push(out);
+        },
+        true,
+    )
 }
 
 /// The bundle's head on its golden sample: the run's result, its sigma and the golden delta.
@@ -140,8 +161,10 @@ fn a_negative_or_nan_sigma_rejects_the_frame() {
 
 #[test]
 fn a_head_without_sigma_reports_none() {
-    assert!(!Bundle::open(&shipped()).unwrap().head_has_sigma());
-    let (delta, sigma, _) = run_golden(&shipped(), 1);
+    // An older bundle's head: delta only.
+    let dir = edited_bundle(|_| {}, false);
+    assert!(!Bundle::open(dir.path()).unwrap().head_has_sigma());
+    let (delta, sigma, _) = run_golden(dir.path(), 1);
     delta.unwrap();
     assert_eq!(sigma, None);
 }

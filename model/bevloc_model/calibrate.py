@@ -1,0 +1,67 @@
+"""Re-validate a matching checkpoint and re-fit its sigma calibration on held-out towns.
+
+    python -m bevloc_model.calibrate --checkpoint model/checkpoints/matching.pt \
+        --val data/towns-val --val-bev data/towns-val.bev --out runs/calibrated.pt
+
+For a checkpoint whose weights stay but whose readout changed (the blend of the peak window
+and the full mean, :meth:`MatchingHead.readout`): the held-out figures (``val``, also the
+resumable ``train_state.best``, so a resumed run compares like with like) and the per-axis
+sigma scale are measured again with the current code, on the same pairs as training's
+validation (key 0 of the first ``--val-max`` samples). The weights are not touched.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import torch
+from torch.utils.data import DataLoader
+
+from .checkpoint import load_checkpoint, save_atomic
+from .config import model_config_from_dict
+from .network import build_model
+from .train_head import MapPairs, _fp16_payload, calibrate_sigma, predict, summarize
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--checkpoint", required=True, help="a matching checkpoint (best.pt, last.pt or committed)")
+    ap.add_argument("--val", required=True)
+    ap.add_argument("--val-bev", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--val-max", type=int, default=1000, help="pairs (the trainer's default)")
+    ap.add_argument("--seed", type=int, default=7, help="the trainer's seed (deviation draws)")
+    ap.add_argument("--threads", type=int, default=2)
+    a = ap.parse_args(argv)
+    torch.set_num_threads(a.threads)
+    ck = load_checkpoint(a.checkpoint)
+    cfg = model_config_from_dict(dict(ck["model_config"]), f"{a.checkpoint}:model_config")
+    if cfg.pose_head != "matching":
+        print(f"error: {a.checkpoint}: pose_head is {cfg.pose_head!r}; sigma calibration needs the matching head",
+              file=sys.stderr)
+        return 2
+    model = build_model(cfg)
+    model.load_state_dict(ck["model"], strict=False)
+    model.float().eval()
+    val = MapPairs(a.val, a.val_bev, a.seed)
+    pairs = [(i, 0) for i in range(min(val.count, a.val_max))]
+    loader = DataLoader(val, batch_size=32, sampler=pairs, num_workers=0)
+    calib = calibrate_sigma(model, loader)
+    s = summarize(predict(model, loader))
+    old = ck.get("val", {})
+    s.update({k: old[k] for k in ("step", "samples", "minutes") if k in old})
+    state = dict(ck.get("train_state", {}))
+    state["best"] = s
+    keep = {k: ck[k] for k in ("step", "samples_seen", "train_config", "optimizer") if k in ck}
+    save_atomic({**_fp16_payload(model), **keep, "train_state": state, "val": s, "sigma_calibration": calib},
+                Path(a.out))
+    print(f"val score {old.get('score', float('nan')):.4f} -> {s['score']:.4f}; "
+          + " ".join(f"mae_{ax} {s[f'mae_{ax}']:.3f}" for ax in ("x", "y", "yaw")))
+    print(f"sigma scale {[round(v, 3) for v in calib['scale']]} -> coverage on val {calib['coverage_val']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
