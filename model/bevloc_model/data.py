@@ -113,7 +113,9 @@ class BevlocDataset(Dataset[dict[str, torch.Tensor]]):
             i = int(item)
             key = int(self._rng.integers(self.k)) if self.k > 0 else int(self._rng.integers(2**31))
         it = self.reader.item(i, key)
-        return {name: torch.from_numpy(np.ascontiguousarray(a)) for name, a in it.items()}
+        # np.asarray(order="C"), not np.ascontiguousarray: the latter makes a 0-d array (has_cue)
+        # 1-d, against the documented shapes.
+        return {name: torch.from_numpy(np.asarray(a, order="C")) for name, a in it.items()}
 
 
 class PairSampler(Sampler[tuple[int, int]]):
