@@ -1,13 +1,12 @@
 //! A bundle that does not match its manifest is refused before the first frame, with an error
 //! that names the file and the field.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 
 use bevloc_infer::{Bundle, BundleError};
-
-fn shipped() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../model/artifacts/edge/f32")
-}
+use common::shipped;
 
 /// A copy of the shipped f32 bundle (manifest and graphs) in a temporary folder.
 fn copy() -> tempfile::TempDir {
@@ -148,14 +147,9 @@ fn a_head_split_at_a_tensor_the_graph_lacks_is_named() {
 
 #[test]
 fn head_outputs_other_than_delta_then_sigma_are_named() {
-    // The manifest may declare a sigma, but the graph must then have it too.
-    let dir = copy();
-    edit_manifest(dir.path(), |v| {
-        v["files"]["head"]["outputs"]
-            .as_array_mut()
-            .unwrap()
-            .push(serde_json::json!({"name": "sigma", "dtype": "float32", "shape": [1, 3]}))
-    });
+    // The manifest may declare a sigma, but the graph must then have it too: a head whose
+    // sigma is renamed away, with a manifest (hash and size updated) that still declares it.
+    let dir = common::edited_bundle(|_| {}, true);
     let err = Bundle::open(dir.path()).unwrap_err();
     let msg = err.to_string();
     assert!(

@@ -4,57 +4,15 @@
 //! shipped f32 head with `sigma = |delta| + offset` as its sigma output (replacing the
 //! network's own where the shipped head has one).
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 
 use bevloc_infer::{
     Bundle, Golden, HeadRunner, HeadTables, InferError, TValue, TrunkRunner, Worker,
 };
-use prost::Message;
-use sha2::{Digest, Sha256};
+use common::{edited_bundle, shipped};
 use tract_onnx::pb;
-
-fn shipped() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../model/artifacts/edge/f32")
-}
-
-/// A copy of the shipped f32 bundle whose head graph is edited by `edit` (its own sigma output,
-/// if it has one, already removed from the outputs and renamed out of the way), with its
-/// manifest updated to match (outputs, size, hash). `with_sigma`: the edited head outputs
-/// `sigma`.
-fn edited_bundle(edit: impl FnOnce(&mut pb::GraphProto), with_sigma: bool) -> tempfile::TempDir {
-    let dir = tempfile::tempdir().unwrap();
-    for f in ["trunk.onnx", "view.onnx", "golden.safetensors"] {
-        std::fs::copy(shipped().join(f), dir.path().join(f)).unwrap();
-    }
-    let bytes = std::fs::read(shipped().join("head.onnx")).unwrap();
-    let mut model = pb::ModelProto::decode(bytes.as_slice()).unwrap();
-    let graph = model.graph.as_mut().unwrap();
-    graph.output.retain(|o| o.name != "sigma");
-    for n in graph.node.iter_mut() {
-        for o in n.output.iter_mut().filter(|o| *o == "sigma") {
-            *o = "sigma_network".into();
-        }
-    }
-    edit(graph);
-    let head = model.encode_to_vec();
-    std::fs::write(dir.path().join("head.onnx"), &head).unwrap();
-    let text = std::fs::read_to_string(shipped().join("manifest.json")).unwrap();
-    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
-    let h = &mut v["files"]["head"];
-    h["bytes"] = head.len().into();
-    h["sha256"] = Sha256::digest(&head)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect::<String>()
-        .into();
-    let outputs = h["outputs"].as_array_mut().unwrap();
-    outputs.retain(|o| o["name"] != "sigma");
-    if with_sigma {
-        outputs.push(serde_json::json!({"name": "sigma", "dtype": "float32", "shape": [1, 3]}));
-    }
-    std::fs::write(dir.path().join("manifest.json"), v.to_string()).unwrap();
-    dir
-}
 
 /// The shipped f32 head with `sigma = |delta| + offset` as its sigma output: values the test
 /// knows (in place of the network's own where the shipped head has one).
