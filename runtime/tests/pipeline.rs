@@ -23,8 +23,17 @@ fn the_same_inputs_give_the_same_bits_across_runs_and_thread_counts() {
         assert_eq!(bits(&a), bits(&a2), "second run differs");
         assert_eq!(bits(&a), bits(&c), "two threads differ from one");
         assert_eq!(a.status, Status::Ok, "{a:?}");
-        // The shipped head has no sigma output.
-        assert_eq!(a.sigma, None);
+        // The shipped head's sigma: positive, finite and as deterministic as the pose.
+        let sigma = a.sigma.expect("the shipped matching head outputs a sigma");
+        assert!(sigma.iter().all(|s| s.is_finite() && *s > 0.0), "{sigma:?}");
+        assert_eq!(
+            a.sigma.map(|s| s.map(f64::to_bits)),
+            a2.sigma.map(|s| s.map(f64::to_bits))
+        );
+        assert_eq!(
+            a.sigma.map(|s| s.map(f64::to_bits)),
+            c.sigma.map(|s| s.map(f64::to_bits))
+        );
     }
 }
 

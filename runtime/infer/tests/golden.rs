@@ -4,6 +4,8 @@
 use std::path::{Path, PathBuf};
 
 use bevloc_infer::{Bundle, Golden, HeadRunner, HeadTables, TValue, TrunkRunner, Worker};
+use prost::Message;
+use tract_onnx::pb;
 
 fn bundle_dir(variant: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -16,6 +18,26 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
     a.iter()
         .zip(b)
         .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+/// The largest quantization step of the tensors an int8 graph dequantizes (its
+/// DequantizeLinear scales): one LSB of its coarsest int8 activation.
+fn largest_dequantize_scale(graph_file: &Path) -> f32 {
+    let bytes = std::fs::read(graph_file).unwrap();
+    let model = pb::ModelProto::decode(bytes.as_slice()).unwrap();
+    let g = model.graph.unwrap();
+    let scalar = |name: &str| -> Option<f32> {
+        let t = g.initializer.iter().find(|t| t.name == name)?;
+        t.float_data
+            .first()
+            .copied()
+            .or_else(|| Some(f32::from_le_bytes(t.raw_data.get(..4)?.try_into().ok()?)))
+    };
+    g.node
+        .iter()
+        .filter(|n| n.op_type == "DequantizeLinear")
+        .filter_map(|n| scalar(n.input.get(1)?))
         .fold(0.0, f32::max)
 }
 
@@ -79,17 +101,21 @@ fn f32_bundle_matches_onnxruntime_within_1e_4() {
 }
 
 /// int8: the trunk's features agree within 1e-4, but tract's and onnxruntime's integer
-/// kernels requantize with different rounding, and one-LSB differences in the head's int8
-/// activations move the pose offset by 5.3e-3 (m, rad) on the golden sample (measured with
-/// this test). The bound is 1e-2: far below the model's error (0.3 m), far above rounding.
+/// kernels requantize with different rounding: the BEV grid (the view graph's int8 outputs,
+/// fused) may differ by one LSB of the view graph's coarsest output (0.066 against an LSB of
+/// 0.111 on the matching bundle's golden sample), and such differences in the head move the
+/// pose offset by 8e-5 there (5.3e-3 on the regression bundle before it; measured with this
+/// test). The delta bound is 1e-2: far below the model's error (0.2 m), far above rounding.
 /// Before `model/bevloc_model/quantize.py` kept the attention MatMuls in float, tract's fused
-/// quantized softmax made this 0.38.
+/// quantized softmax made it 0.38.
 #[test]
 fn int8_bundle_matches_onnxruntime_within_rounding() {
     let (feat, bev, delta, _) = replay("int8-qop", 1);
-    assert!(feat <= 1e-4, "feature diff {feat}");
-    assert!(bev <= 1e-2, "BEV diff {bev}");
-    assert!(delta <= 1e-2, "delta diff {delta}");
+    let lsb = largest_dequantize_scale(&bundle_dir("int8-qop").join("view.onnx"));
+    let all = format!("feature diff {feat}, BEV diff {bev} (view LSB {lsb}), delta diff {delta}");
+    assert!(feat <= 1e-4, "{all}");
+    assert!(lsb > 0.0 && bev <= lsb, "{all}");
+    assert!(delta <= 1e-2, "{all}");
 }
 
 #[test]
