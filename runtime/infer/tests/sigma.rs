@@ -11,7 +11,7 @@ use std::path::Path;
 use bevloc_infer::{
     Bundle, Golden, HeadRunner, HeadTables, InferError, TValue, TrunkRunner, Worker,
 };
-use common::{edited_bundle, shipped};
+use common::edited_bundle;
 use tract_onnx::pb;
 
 /// The shipped f32 head with `sigma = |delta| + offset` as its sigma output: values the test
