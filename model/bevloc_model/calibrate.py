@@ -22,7 +22,7 @@ from torch.utils.data import DataLoader
 from .checkpoint import load_checkpoint, save_atomic
 from .config import model_config_from_dict
 from .network import build_model
-from .train_head import MapPairs, _fp16_payload, calibrate_sigma, predict, summarize
+from .train_head import MapPairs, _fp16_payload, calibrate_sigma, summarize
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,8 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     val = MapPairs(a.val, a.val_bev, a.seed)
     pairs = [(i, 0) for i in range(min(val.count, a.val_max))]
     loader = DataLoader(val, batch_size=32, sampler=pairs, num_workers=0)
-    calib = calibrate_sigma(model, loader)
-    s = summarize(predict(model, loader))
+    calib, pred = calibrate_sigma(model, loader)
+    s = summarize(pred)
     old = ck.get("val", {})
     s.update({k: old[k] for k in ("step", "samples", "minutes") if k in old})
     state = dict(ck.get("train_state", {}))

@@ -196,9 +196,11 @@ def coverage(pred: dict[str, np.ndarray]) -> list[float]:
 SIGMA_FLOOR = (0.02, 0.02, math.radians(0.05))  # m, m, rad: below what the grid resolves
 
 
-def calibrate_sigma(model: BevLocator, val_loader: DataLoader) -> dict[str, Any]:
+def calibrate_sigma(model: BevLocator, val_loader: DataLoader) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Fits the matching head's per-axis sigma scale on held-out pairs (68.3 % of errors
-    within one sigma) and stores it in the head; returns the record for the checkpoint."""
+    within one sigma) and stores it in the head; returns the record for the checkpoint and
+    the calibrated head's predictions on those pairs (its coverage pass, reusable: the
+    poses do not depend on the scale)."""
     m = model.head.matching
     if m is None:
         raise ValueError("sigma calibration needs the matching head")
@@ -207,9 +209,10 @@ def calibrate_sigma(model: BevLocator, val_loader: DataLoader) -> dict[str, Any]
     m.sigma_scale.fill_(1.0)
     pred = predict(model, val_loader)
     m.sigma_scale.copy_(torch.from_numpy(fit_sigma_scale(pred, SIGMA_FLOOR)).to(dev))
-    cov = coverage(predict(model, val_loader))
-    return {"scale": m.sigma_scale.tolist(), "floor": list(SIGMA_FLOOR), "coverage_val": cov,
-            "pairs": int(len(pred["delta"]))}
+    calibrated = predict(model, val_loader)
+    record = {"scale": m.sigma_scale.tolist(), "floor": list(SIGMA_FLOOR), "coverage_val": coverage(calibrated),
+              "pairs": int(len(pred["delta"]))}
+    return record, calibrated
 
 
 def _fp16_payload(model: BevLocator) -> dict[str, Any]:
@@ -388,7 +391,7 @@ def main(argv: list[str] | None = None) -> int:
     best = load_checkpoint(out / "best.pt")
     model.load_state_dict(best["model"])
     model.to(device)
-    calib = calibrate_sigma(model, val_loader)
+    calib, _ = calibrate_sigma(model, val_loader)
     best_state = dict(best["train_state"])
     save_atomic({**_fp16_payload(model), **{k: best[k] for k in ("step", "samples_seen", "train_config") if k in best},
                  "train_state": best_state, "val": best["val"], "sigma_calibration": calib},

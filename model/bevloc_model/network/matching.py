@@ -23,7 +23,8 @@ rotations, FFT for the correlation); ``model/tests/test_matching.py`` checks the
   the map features into every whole-cell shift and one MatMul scores all hypotheses.
 - the readout: softmax over all hypotheses; the pose is the posterior mean within
   +-``window`` cells of the peak (sub-cell precision, no pull towards the centre from far
-  modes), blended with the full posterior mean by the mass outside the window; sigma is the full posterior's standard deviation per axis, times a per-axis scale
+  modes), blended with the full posterior mean by the mass outside the window; sigma is the
+  full posterior's standard deviation per axis, times a per-axis scale
   fitted on held-out towns (``sigma_scale``, ``sigma_floor``), so a frame whose posterior is
   flat along the road reports that it does not know.
 
@@ -158,7 +159,8 @@ class MapSplat(nn.Module):
 
 def rotation_taps(cfg: ModelConfig) -> tuple[torch.Tensor, torch.Tensor]:
     """Bilinear taps of ``F_psi(p) = F(R(-psi) p)`` on the BEV grid for every yaw hypothesis:
-    index i32 [K, 4, N] (int32: the exported Gather constants are half the size of int64's) into the flat grid with one zero row appended (index N), weight f32
+    index i32 [K, 4, N] (int32: the exported Gather constants are half the size of int64's)
+    into the flat grid with one zero row appended (index N), weight f32
     [K, 4, N]. Taps outside the grid point at the zero row with weight 0."""
     b, g = cfg.bev, Grid.of(cfg)
     n = b.rows * b.cols
@@ -206,7 +208,8 @@ def sample_grid(cfg: ModelConfig) -> torch.Tensor:
 
 
 def unfold_index(cfg: ModelConfig) -> torch.Tensor:
-    """i32 [N * S] (half the bundle bytes of int64): for BEV cell n (row-major) and shift s (x-major, then y), the flat index of
+    """i32 [N * S] (half the bundle bytes of int64): for BEV cell n (row-major) and shift s
+    (x-major, then y), the flat index of
     cell ``p_n + t_s`` in the widened map grid, laid out n-major so that the gathered map
     features reshape to [B, D * N, S] without a transpose."""
     b, g = cfg.bev, Grid.of(cfg)
