@@ -30,8 +30,11 @@ echo "-- the runtime's tests under qemu-aarch64-static"
 skip=(int8 steady_state_allocations the_same_inputs_give_the_same_bits a_missing_camera
     nan_and_off_map too_few_map_elements frames_of_the_wrong_size a_rig_that_is_not yuyv_and_mjpeg
     a_head_with_sigma_reports_it a_negative_or_nan_sigma a_head_without_sigma)
+# v4l2-sys-mit: the committed arm64 V4L2 bindings, their layout tests and the static assertions
+# against the arm64 cross headers (aarch64-linux-gnu-gcc).
 cargo test --quiet --target "$target" \
     -p bevloc-calib -p bevloc-preprocess -p bevloc-map -p bevloc-capture -p bevloc-infer -p bevloc-runtime \
+    -p v4l2-sys-mit \
     -- "${skip[@]/#/--skip=}"
 
 echo "-- $frames end-to-end frames, aarch64 (qemu) against x86-64"
