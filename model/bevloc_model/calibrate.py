@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     s.update({k: old[k] for k in ("step", "samples", "minutes") if k in old})
     state = dict(ck.get("train_state", {}))
     state["best"] = s
-    keep = {k: ck[k] for k in ("step", "samples_seen", "train_config", "optimizer") if k in ck}
+    keep = {k: ck[k] for k in ("step", "samples_seen", "train_config", "earlier_runs", "optimizer") if k in ck}
     save_atomic({**_fp16_payload(model), **keep, "train_state": state, "val": s, "sigma_calibration": calib},
                 Path(a.out))
     print(f"val score {old.get('score', float('nan')):.4f} -> {s['score']:.4f}; "

@@ -254,6 +254,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--total-samples", type=int, default=400_000, help="cosine schedule length")
+    ap.add_argument("--new-cycle", action="store_true",
+                    help="with --resume: a fresh warm-up and cosine schedule of --total-samples from the "
+                         "resumed position (a run that ended on the schedule's floor learns again)")
     ap.add_argument("--max-samples", type=int, default=None, help="stop after this many (the A/B's equal budget)")
     ap.add_argument("--mean-weight", type=float, default=1.0)
     ap.add_argument("--val-every-min", type=float, default=10.0)
@@ -269,7 +272,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
 
-    state: dict[str, Any] = {"step": 0, "samples": 0, "epoch": 0, "start": 0, "best": None, "log": []}
+    state: dict[str, Any] = {"step": 0, "samples": 0, "epoch": 0, "start": 0, "best": None, "log": [],
+                             "cycle_start": 0}
     src = a.resume or a.init
     if src is None:
         print("error: give --init (imported front end) or --resume", file=sys.stderr)
@@ -293,6 +297,8 @@ def main(argv: list[str] | None = None) -> int:
         if "optimizer" in ck:
             opt.load_state_dict(ck["optimizer"])
         state.update({k: ck["train_state"][k] for k in state if k in ck.get("train_state", {})})
+        if a.new_cycle:
+            state["cycle_start"] = state["samples"]
         print(f"resumed from {src} at step {state['step']} ({state['samples']} samples)")
     elif missing:
         print(f"initialised from {src}; fresh: {len(missing)} tensors (the head)")
@@ -307,9 +313,13 @@ def main(argv: list[str] | None = None) -> int:
     val_loader = DataLoader(val, batch_size=32, sampler=val_pairs, num_workers=0)
     train_config = {"trainer": "bevloc_model.train_head", "args": vars(a), "commit": _git_commit(),
                     "data": {"train_dir": str(a.train), "val_dir": str(a.val)}}
+    # What the resumed weights were trained on before, so the provenance names every dataset.
+    earlier: list[dict[str, Any]] = []
+    if a.resume:
+        earlier = [*ck.get("earlier_runs", []), *([ck["train_config"]] if "train_config" in ck else [])]
 
     def provenance() -> dict[str, Any]:
-        return {"step": state["step"], "samples_seen": state["samples"],
+        return {"step": state["step"], "samples_seen": state["samples"], "earlier_runs": earlier,
                 "train_config": {**train_config, "train": data_record(a.train, train.cached()),
                                  "val": data_record(a.val, len(val_pairs))}}
 
@@ -317,9 +327,9 @@ def main(argv: list[str] | None = None) -> int:
     warm = 200
 
     def lr_at(samples: int) -> float:
-        step = samples / a.batch
-        f = min(1.0, (step + 1) / warm)
-        prog = min(1.0, samples / a.total_samples)
+        into = samples - state.get("cycle_start", 0)
+        f = min(1.0, (into / a.batch + 1) / warm)
+        prog = min(1.0, into / a.total_samples)
         return a.lr * f * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * prog)))
 
     def save_last() -> None:

@@ -5,44 +5,54 @@
 # artifact worse than the shipped one on today's Tokyo pairs).
 #
 #   bash model/scripts/chain.sh --budget-min 60 [--resume model/checkpoints/matching.pt]
-#        [--data data] [--train-count 16000] [--no-ship]
+#        [--data data] [--train-count 16000] [--train-seed 100] [--no-ship] [-- TRAIN_HEAD_ARGS...]
+#
+# --train-seed picks the training towns' places (a new seed is new data for a resumed run);
+# arguments after `--` go to bevloc_model.train_head (e.g. --new-cycle --lr 1e-3
+# --total-samples 40000 for a second cosine cycle). Python: $PY, else .venv/bin/python, else
+# python3.
 #
 # Deterministic and resumable: datasets and caches keep every finished shard or block, the
 # trainer continues from --resume. On a CUDA machine the same command runs; torch picks the
 # device in train_head (bf16 where the GPU has it). Needs the model venv (torch) and cargo.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-budget=60; resume=""; data=data; count=16000; ship=1
+budget=60; resume=""; data=data; count=16000; seed=100; ship=1; extra=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --budget-min) budget="$2"; shift 2;;
     --resume) resume="$2"; shift 2;;
     --data) data="$2"; shift 2;;
     --train-count) count="$2"; shift 2;;
+    --train-seed) seed="$2"; shift 2;;
     --no-ship) ship=0; shift;;
+    --) shift; extra=("$@"); break;;
     *) echo "chain.sh: unknown argument $1" >&2; exit 2;;
   esac
 done
-py=python3
-[ -x /work/venv/bin/python ] && py=/work/venv/bin/python
+py="${PY:-python3}"
+[ -z "${PY:-}" ] && [ -x .venv/bin/python ] && py=.venv/bin/python
 
 cargo build --release -p bevloc-board
 B=target/release/bevloc
 T=runtime/map/maps/tokyo_tier4/lanelet2_map.osm
 [ -f "$data/towns-val/index.json" ] || $B dataset --towns val --places 100 --count 2000 --seed 200 --perturbations 1 --out "$data/towns-val" --threads 2
 [ -f "$data/tokyo-test/index.json" ] || $B dataset --map $T --split all --count 1000 --seed 300 --perturbations 1 --out "$data/tokyo-test" --threads 2
-[ -f "$data/towns-train/index.json" ] || $B dataset --towns train --places 2000 --count "$count" --seed 100 --out "$data/towns-train" --threads 2
+# Seed 100 keeps the folder name the earlier runs' provenance records; others get their own.
+train="$data/towns-train"
+[ "$seed" != 100 ] && train="$data/towns-train-s$seed"
+[ -f "$train/index.json" ] || $B dataset --towns train --places 2000 --count "$count" --seed "$seed" --out "$train" --threads 2
 
 $py -m bevloc_model.import_onnx --bundle model/artifacts/edge/f32 --out runs/imported.pt
 $py -m bevloc_model.bev_cache --data "$data/towns-val" --out "$data/towns-val.bev"
 # The training cache grows while the head trains on what is cached so far.
-$py -m bevloc_model.bev_cache --data "$data/towns-train" --out "$data/towns-train.bev" --threads 1 &
+$py -m bevloc_model.bev_cache --data "$train" --out "$train.bev" --threads 1 &
 cache_pid=$!
-until [ -f "$data/towns-train.bev/meta.json" ]; do sleep 5; done
+until [ -f "$train.bev/meta.json" ]; do sleep 5; done
 init=(--init runs/imported.pt)
 [ -n "$resume" ] && init=(--resume "$resume")
-$py -m bevloc_model.train_head "${init[@]}" --train "$data/towns-train" --train-bev "$data/towns-train.bev" \
-    --val "$data/towns-val" --val-bev "$data/towns-val.bev" --out runs/matching --budget-min "$budget"
+$py -m bevloc_model.train_head "${init[@]}" --train "$train" --train-bev "$train.bev" \
+    --val "$data/towns-val" --val-bev "$data/towns-val.bev" --out runs/matching --budget-min "$budget" "${extra[@]}"
 kill "$cache_pid" 2>/dev/null || true
 # The committed checkpoint: replaced only when the held-out towns' score improved.
 $py - <<'EOF'

@@ -51,6 +51,15 @@ def test_trains_checkpoints_calibrates_and_resumes(tmp_path: Path) -> None:
     assert last["train_state"]["samples"] == 4
     assert main(["--resume", str(out / "last.pt"), "--budget-min", "100", "--max-samples", "8", *common]) == 0
     assert load_checkpoint(out / "last.pt")["train_state"]["samples"] == 8
+    # A second cycle on new data: the schedule restarts at the resumed position and the
+    # provenance keeps the first run's record beside the new one.
+    assert main(["--resume", str(out / "last.pt"), "--new-cycle", "--budget-min", "100", "--max-samples", "12",
+                 *common]) == 0
+    again = load_checkpoint(out / "last.pt")
+    assert again["train_state"]["cycle_start"] == 8 and again["train_state"]["samples"] == 12
+    assert len(again["earlier_runs"]) == 2 and again["earlier_runs"][0]["args"]["init"] == str(init)
+    # Its last step ran 2 samples (1 step of 2) into the new cycle's 200-step warm-up.
+    assert again["optimizer"]["param_groups"][0]["lr"] == pytest.approx(1e-3 * 2 / 200, rel=1e-3)
     # Re-validation and sigma re-calibration of a checkpoint (bevloc_model.calibrate): the
     # weights stay, the held-out record and the resumable best are measured again.
     from bevloc_model.calibrate import main as calibrate
