@@ -2,14 +2,13 @@
 
 The default is the repository's ``calib/rigs/nuscenes_like.json`` (copied here so the package
 stands alone; a test checks it against a dataset's ``index.json``). Rigs can also be read from
-a dataset's ``index.json`` (its nominal cameras) or from the native rig JSON.
+the native rig JSON.
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,15 +28,6 @@ CAMERA_NAMES = ('CAM_FRONT_LEFT', 'CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_BACK_LEFT
 def default_rig() -> NDArray[np.float64]:
     """[6, 7] f64: the nominal nuscenes_like rig."""
     return np.array(_DEFAULT, dtype=np.float64)
-
-
-def rig_from_index(index: dict[str, Any]) -> NDArray[np.float64]:
-    """The nominal rig of a dataset (``index.json`` ``meta.cameras``), [C, 7] f64."""
-    rows = []
-    for cam in index["meta"]["cameras"]:
-        p = cam["vehicle_from_camera"]
-        rows.append([*p["translation"], *p["rotation"]])
-    return np.array(rows, dtype=np.float64)
 
 
 def rig_from_file(path: str | Path) -> NDArray[np.float64]:

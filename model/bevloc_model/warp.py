@@ -46,10 +46,6 @@ class WarpSpec:
         return WarpSpec(cfg.bev, cfg.topview)
 
     @property
-    def bev_cells(self) -> int:
-        return self.bev.rows * self.bev.cols
-
-    @property
     def topview_cells(self) -> int:
         return self.topview.rows * self.topview.cols
 
@@ -225,15 +221,3 @@ def warp_tables_torch(vfc: torch.Tensor, spec: WarpSpec) -> WarpTables:
     count = inside.sum(dim=-2).to(torch.float32)
     coverage = torch.clamp(count, min=1.0)
     return WarpTables(idx, w, coverage)
-
-
-def coverage_stats(tables: WarpTablesNp) -> dict[str, float]:
-    """Share of BEV cells seen by 0, 1, 2 and 3+ cameras (for the README and manifests)."""
-    inside = (tables.weight.sum(axis=-2) > 0).sum(axis=-2)
-    n = inside.size
-    return {
-        "cells_0": float((inside == 0).sum() / n),
-        "cells_1": float((inside == 1).sum() / n),
-        "cells_2": float((inside == 2).sum() / n),
-        "cells_3plus": float((inside >= 3).sum() / n),
-    }

@@ -27,11 +27,6 @@ impl PixelFormat {
         }
     }
 
-    /// The format of a V4L2 four-character code.
-    pub fn from_fourcc(code: [u8; 4]) -> Option<PixelFormat> {
-        PixelFormat::ALL.into_iter().find(|f| f.fourcc() == code)
-    }
-
     /// The name used in profiles and replay indexes.
     pub fn key(self) -> &'static str {
         match self {

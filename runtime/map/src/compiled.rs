@@ -1,5 +1,4 @@
-//! The runtime form of an HD map: only what a query needs, plus a uniform-grid spatial index,
-//! in a compact checksummed binary form.
+//! The runtime form of an HD map: only what a query needs, plus a uniform-grid spatial index.
 //!
 //! A [`CompiledMap`] keeps the map extent (elements and lanelet bounds, for off-map checks)
 //! and, per element, its class, shape, dash phase, whether its part ends are
@@ -11,13 +10,6 @@
 //! compressed cell -> part list). A part is listed in every cell that any of its segments may
 //! touch (each segment is cut into pieces no longer than a cell and each piece's bounding box is
 //! rasterised), so the list is a superset of the true cells and a query never misses a part.
-//!
-//! Blob layout of [`CompiledMap::to_bytes`]: `b"BVLM"`, format version (u32 LE), CRC-32 of the
-//! payload (u32 LE), then the postcard payload. [`CompiledMap::from_bytes`] checks all three,
-//! then checks every index of the payload, so a truncated or corrupted blob is an error and a
-//! decoded map can be queried without bounds failures.
-
-use serde::{Deserialize, Serialize};
 
 use crate::element::{DashPhase, ElementClass, HdMap, Shape};
 
@@ -29,16 +21,7 @@ pub const DEFAULT_CELL_SIZE_M: f64 = 16.0;
 /// size is doubled until the grid fits (4 Mi cells = 16 MiB of offsets).
 pub const MAX_GRID_CELLS: usize = 1 << 22;
 
-/// First bytes of a compiled-map blob.
-pub const MAGIC: [u8; 4] = *b"BVLM";
-
-/// Version of the blob layout; bump it whenever a serialized field changes.
-pub const FORMAT_VERSION: u32 = 1;
-
-/// Bytes before the postcard payload: magic, version, CRC-32.
-const HEADER_LEN: usize = 12;
-
-/// Why a map could not be compiled, or a blob could not be read back.
+/// Why a map could not be compiled.
 #[derive(Debug, thiserror::Error)]
 pub enum CompileError {
     /// A map without elements has no extent, so every pose would be off the map.
@@ -66,47 +49,10 @@ pub enum CompileError {
         what: &'static str,
         limit: u64,
     },
-    /// The blob is shorter than its header.
-    #[error("compiled map blob is truncated: {len} bytes, the header alone needs {needed}")]
-    Truncated { len: usize, needed: usize },
-    /// The blob does not start with [`MAGIC`].
-    #[error(
-        "compiled map blob has magic {found:?}, expected {MAGIC:?} (not a bevloc compiled map)"
-    )]
-    BadMagic { found: [u8; 4] },
-    /// The blob was written by another layout version.
-    #[error(
-        "compiled map blob has format version {found}, this build reads version {FORMAT_VERSION}"
-    )]
-    UnsupportedVersion { found: u32 },
-    /// The payload does not match its checksum: truncated or corrupted.
-    #[error(
-        "compiled map blob is corrupted: payload CRC-32 {computed:#010x}, header says {stored:#010x}"
-    )]
-    ChecksumMismatch { stored: u32, computed: u32 },
-    /// postcard could not decode the payload.
-    #[error("compiled map blob payload does not decode: {source}")]
-    Decode { source: postcard::Error },
-    /// postcard could not encode the map (should not happen for in-memory data).
-    #[error("compiled map '{map}' does not encode: {source}")]
-    Encode {
-        map: String,
-        source: postcard::Error,
-    },
-    /// Bytes left after the payload.
-    #[error("compiled map blob has {count} trailing bytes after the payload")]
-    TrailingBytes { count: usize },
-    /// A decoded index or value that would make queries read out of bounds or misbehave.
-    #[error("compiled map blob is inconsistent: {field} at index {index} ({reason})")]
-    Inconsistent {
-        field: &'static str,
-        index: usize,
-        reason: &'static str,
-    },
 }
 
 /// Axis-aligned bounds of all element points and lanelet bounds, in the map frame.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Extent {
     pub min_x_m: f64,
     pub min_y_m: f64,
@@ -125,7 +71,7 @@ impl Extent {
 
 /// One element as the runtime sees it. Its parts are `first_part..first_part + part_count` of
 /// the map's part table (see [`CompiledMap::parts`]).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct CompiledElement {
     /// Id of the source OSM way or relation.
     pub id: i64,
@@ -139,7 +85,7 @@ pub struct CompiledElement {
 }
 
 /// One run of points of an element: `first_point..first_point + point_count` of the point table.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct CompiledPart {
     /// Index of the owning element; parts of one element are contiguous, in element order.
     pub(crate) element: u32,
@@ -149,7 +95,7 @@ pub(crate) struct CompiledPart {
 
 /// Uniform grid over the extent, as compressed rows: cell `c` lists
 /// `cell_parts[cell_start[c]..cell_start[c + 1]]`, sorted ascending.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Grid {
     pub(crate) origin_x_m: f64,
     pub(crate) origin_y_m: f64,
@@ -206,9 +152,8 @@ impl Grid {
 }
 
 /// The runtime map: elements, their points and the grid index. Build it with
-/// [`CompiledMap::from_map`], store it with [`CompiledMap::to_bytes`], query it with
-/// [`CompiledMap::query`](crate::query).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// [`CompiledMap::from_map`], query it with [`CompiledMap::query`](crate::query).
+#[derive(Debug, Clone, PartialEq)]
 pub struct CompiledMap {
     pub(crate) name: String,
     pub(crate) extent: Extent,
@@ -364,156 +309,6 @@ impl CompiledMap {
         let start = part.first_point as usize;
         let end = start.saturating_add(part.point_count as usize);
         self.points.get(start..end).unwrap_or(&[])
-    }
-
-    /// Serializes to the checksummed blob described in the module docs.
-    pub fn to_bytes(&self) -> Result<Vec<u8>, CompileError> {
-        let payload = postcard::to_stdvec(self).map_err(|source| CompileError::Encode {
-            map: self.name.clone(),
-            source,
-        })?;
-        let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
-        out.extend_from_slice(&MAGIC);
-        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-        out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
-        out.extend_from_slice(&payload);
-        Ok(out)
-    }
-
-    /// Reads a blob written by [`CompiledMap::to_bytes`], checking header, checksum and every
-    /// index, so that the result can be queried without out-of-bounds access.
-    pub fn from_bytes(bytes: &[u8]) -> Result<Self, CompileError> {
-        let header = bytes.get(..HEADER_LEN).ok_or(CompileError::Truncated {
-            len: bytes.len(),
-            needed: HEADER_LEN,
-        })?;
-        let word = |i: usize| -> [u8; 4] {
-            let mut w = [0u8; 4];
-            w.copy_from_slice(&header[i..i + 4]);
-            w
-        };
-        let magic = word(0);
-        if magic != MAGIC {
-            return Err(CompileError::BadMagic { found: magic });
-        }
-        let version = u32::from_le_bytes(word(4));
-        if version != FORMAT_VERSION {
-            return Err(CompileError::UnsupportedVersion { found: version });
-        }
-        let stored = u32::from_le_bytes(word(8));
-        let payload = &bytes[HEADER_LEN..];
-        let computed = crc32fast::hash(payload);
-        if stored != computed {
-            return Err(CompileError::ChecksumMismatch { stored, computed });
-        }
-        let (map, rest): (Self, &[u8]) =
-            postcard::take_from_bytes(payload).map_err(|source| CompileError::Decode { source })?;
-        if !rest.is_empty() {
-            return Err(CompileError::TrailingBytes { count: rest.len() });
-        }
-        map.validate()?;
-        Ok(map)
-    }
-
-    /// Checks every invariant that queries rely on.
-    fn validate(&self) -> Result<(), CompileError> {
-        let bad = |field: &'static str, index: usize, reason: &'static str| {
-            Err(CompileError::Inconsistent {
-                field,
-                index,
-                reason,
-            })
-        };
-        let e = &self.extent;
-        let extent_ok = [e.min_x_m, e.min_y_m, e.max_x_m, e.max_y_m]
-            .iter()
-            .all(|v| v.is_finite())
-            && e.min_x_m <= e.max_x_m
-            && e.min_y_m <= e.max_y_m;
-        if !extent_ok {
-            return bad("extent", 0, "not finite or min > max");
-        }
-        if self.elements.is_empty() {
-            return bad("elements", 0, "no elements");
-        }
-        if u32::try_from(self.points.len()).is_err() || u32::try_from(self.parts.len()).is_err() {
-            return bad("points", 0, "more than u32::MAX entries");
-        }
-        for (i, p) in self.points.iter().enumerate() {
-            if !(p[0].is_finite() && p[1].is_finite()) {
-                return bad("points", i, "not finite");
-            }
-        }
-        let mut next_part = 0u64;
-        for (i, el) in self.elements.iter().enumerate() {
-            if u64::from(el.first_part) != next_part || el.part_count == 0 {
-                return bad("elements", i, "parts not contiguous or empty");
-            }
-            next_part += u64::from(el.part_count);
-            let parts = self
-                .parts
-                .get(el.first_part as usize..next_part as usize)
-                .ok_or(CompileError::Inconsistent {
-                    field: "elements",
-                    index: i,
-                    reason: "part range out of bounds",
-                })?;
-            if parts.iter().any(|p| p.element as usize != i) {
-                return bad(
-                    "parts",
-                    el.first_part as usize,
-                    "owner does not match element",
-                );
-            }
-        }
-        if next_part != self.parts.len() as u64 {
-            return bad(
-                "parts",
-                next_part as usize,
-                "parts not owned by any element",
-            );
-        }
-        for (i, p) in self.parts.iter().enumerate() {
-            let end = u64::from(p.first_point) + u64::from(p.point_count);
-            if p.point_count == 0 || end > self.points.len() as u64 {
-                return bad("parts", i, "point range empty or out of bounds");
-            }
-        }
-        let g = &self.grid;
-        let finite =
-            g.cell_size_m.is_finite() && g.origin_x_m.is_finite() && g.origin_y_m.is_finite();
-        if !finite || g.cell_size_m <= 0.0 {
-            return bad("grid", 0, "cell size or origin not finite and positive");
-        }
-        let cells = (g.cols as usize).saturating_mul(g.rows as usize);
-        if g.cols == 0 || g.rows == 0 || cells > MAX_GRID_CELLS {
-            return bad("grid", 0, "grid dimensions zero or too large");
-        }
-        if g.cell_start.len() != cells + 1 || g.cell_start.first() != Some(&0) {
-            return bad(
-                "grid.cell_start",
-                0,
-                "length is not cells + 1 or does not start at 0",
-            );
-        }
-        for (i, w) in g.cell_start.windows(2).enumerate() {
-            if w[0] > w[1] {
-                return bad("grid.cell_start", i + 1, "offsets decrease");
-            }
-        }
-        if g.cell_start.last().map(|&v| v as usize) != Some(g.cell_parts.len()) {
-            return bad(
-                "grid.cell_start",
-                cells,
-                "last offset is not the entry count",
-            );
-        }
-        for (i, &p) in g.cell_parts.iter().enumerate() {
-            if p as usize >= self.parts.len() {
-                return bad("grid.cell_parts", i, "part index out of bounds");
-            }
-        }
-        Ok(())
     }
 }
 
@@ -765,132 +560,5 @@ mod tests {
         let err = CompiledMap::from_map(&map(vec![])).unwrap_err();
         assert!(matches!(err, CompileError::NoElements { .. }));
         assert!(err.to_string().contains("'test'"), "{err}");
-    }
-
-    #[test]
-    fn bytes_round_trip() {
-        let c = CompiledMap::from_map(&sample()).unwrap();
-        let bytes = c.to_bytes().unwrap();
-        assert_eq!(&bytes[..4], b"BVLM");
-        let back = CompiledMap::from_bytes(&bytes).unwrap();
-        assert_eq!(back, c);
-    }
-
-    #[test]
-    fn every_truncation_and_byte_flip_is_an_error() {
-        let bytes = CompiledMap::from_map(&sample())
-            .unwrap()
-            .to_bytes()
-            .unwrap();
-        for len in 0..bytes.len() {
-            assert!(
-                CompiledMap::from_bytes(&bytes[..len]).is_err(),
-                "truncated to {len}"
-            );
-        }
-        for i in 0..bytes.len() {
-            for bit in [0x01u8, 0x80] {
-                let mut b = bytes.clone();
-                b[i] ^= bit;
-                assert!(
-                    CompiledMap::from_bytes(&b).is_err(),
-                    "flip {bit:#x} at byte {i}"
-                );
-            }
-        }
-        let mut extra = bytes.clone();
-        extra.push(0);
-        assert!(CompiledMap::from_bytes(&extra).is_err());
-    }
-
-    #[test]
-    fn header_errors_name_the_fault() {
-        let bytes = CompiledMap::from_map(&sample())
-            .unwrap()
-            .to_bytes()
-            .unwrap();
-        let mut b = bytes.clone();
-        b[0] = b'X';
-        assert!(matches!(
-            CompiledMap::from_bytes(&b),
-            Err(CompileError::BadMagic { .. })
-        ));
-        let mut b = bytes.clone();
-        b[4] = 9;
-        let err = CompiledMap::from_bytes(&b).unwrap_err();
-        assert!(matches!(err, CompileError::UnsupportedVersion { found: 9 }));
-        assert!(err.to_string().contains("version 9"), "{err}");
-        let err = CompiledMap::from_bytes(&bytes[..5]).unwrap_err();
-        assert!(matches!(err, CompileError::Truncated { len: 5, .. }));
-        let mut b = bytes.clone();
-        let last = b.len() - 1;
-        b[last] ^= 0x10;
-        assert!(matches!(
-            CompiledMap::from_bytes(&b),
-            Err(CompileError::ChecksumMismatch { .. })
-        ));
-    }
-
-    /// A payload with a valid checksum but broken indices must be rejected by validation.
-    #[test]
-    fn validation_rejects_bad_indices() {
-        let good = CompiledMap::from_map(&sample()).unwrap();
-        let reseal = |m: &CompiledMap| {
-            let payload = postcard::to_stdvec(m).unwrap();
-            let mut out = Vec::new();
-            out.extend_from_slice(&MAGIC);
-            out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-            out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
-            out.extend_from_slice(&payload);
-            out
-        };
-        let mut m = good.clone();
-        m.grid.cell_parts[0] = 99;
-        let err = CompiledMap::from_bytes(&reseal(&m)).unwrap_err();
-        assert!(
-            matches!(
-                err,
-                CompileError::Inconsistent {
-                    field: "grid.cell_parts",
-                    index: 0,
-                    ..
-                }
-            ),
-            "{err}"
-        );
-        let mut m = good.clone();
-        m.parts[1].point_count = 1000;
-        let err = CompiledMap::from_bytes(&reseal(&m)).unwrap_err();
-        assert!(
-            matches!(
-                err,
-                CompileError::Inconsistent {
-                    field: "parts",
-                    index: 1,
-                    ..
-                }
-            ),
-            "{err}"
-        );
-        let mut m = good.clone();
-        m.elements[1].part_count = 7;
-        assert!(CompiledMap::from_bytes(&reseal(&m)).is_err());
-        let mut m = good.clone();
-        m.grid.cell_start.pop();
-        assert!(CompiledMap::from_bytes(&reseal(&m)).is_err());
-        let mut m = good;
-        m.points[0][0] = f64::INFINITY;
-        let err = CompiledMap::from_bytes(&reseal(&m)).unwrap_err();
-        assert!(
-            matches!(
-                err,
-                CompileError::Inconsistent {
-                    field: "points",
-                    index: 0,
-                    ..
-                }
-            ),
-            "{err}"
-        );
     }
 }

@@ -3,9 +3,9 @@
 //! The chain is: [`osm`] parses a Lanelet2 `.osm` file, [`projection`] takes lat/lon to a local
 //! metric frame, and [`build`] turns the ways into the typed [`MapElement`]s of an [`HdMap`].
 //! [`dash_fill`] gives the simulator's training-world variant of a map (unmapped dashes mapped
-//! at the phase they are painted at). [`compiled`] packs the map with a spatial index into a
-//! compact serde form; [`query`] returns the elements around a pose in the vehicle frame with
-//! fixed capacity; [`encode`] writes them into the model's fixed tensor.
+//! at the phase they are painted at). [`compiled`] packs the map with a spatial index;
+//! [`query`] returns the elements around a pose in the vehicle frame with fixed capacity;
+//! [`encode`] writes them into the model's fixed tensor.
 //!
 //! Frames: the map frame is local metric, x east, y north, z up (UTM axes, shifted to an
 //! origin). The vehicle frame is ISO 8855 (x forward, y left, z up); yaw is counter-clockwise

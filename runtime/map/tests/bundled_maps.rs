@@ -1,4 +1,4 @@
-//! The runtime side on the two bundled real maps: compile, blob round trip, and query + encode
+//! The runtime side on the two bundled real maps: compile, then query + encode
 //! at every road-lanelet vertex (and at perturbed poses around it) within the capacities.
 //! `cargo test -p bevloc-map --test bundled_maps -- --nocapture` prints the peak usage.
 
@@ -58,13 +58,6 @@ struct Peak {
 
 fn sweep(name: &str, map: &HdMap) -> Peak {
     let compiled = CompiledMap::from_map(map).unwrap();
-    let blob = compiled.to_bytes().unwrap();
-    assert_eq!(
-        CompiledMap::from_bytes(&blob).unwrap(),
-        compiled,
-        "{name}: blob round trip"
-    );
-    assert!(CompiledMap::from_bytes(&blob[..blob.len() - 1]).is_err());
 
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let mut local = LocalMap::new_boxed();
@@ -115,7 +108,7 @@ fn sweep(name: &str, map: &HdMap) -> Peak {
             peak.with_dash_end += usize::from(dash_end);
         }
     }
-    eprintln!("{name}: blob {} bytes, {peak:?}", blob.len());
+    eprintln!("{name}: {} parts, {peak:?}", compiled.part_count());
     // Keep at least 2x headroom on every query pool.
     assert!(
         (peak.elements as usize) * 2 <= MAX_QUERY_ELEMENTS,

@@ -139,11 +139,6 @@ impl Resizer {
         &self.spec
     }
 
-    /// The source size it expects, `(width, height)` px.
-    pub fn src_size(&self) -> (u32, u32) {
-        (self.src_w, self.src_h)
-    }
-
     /// Bytes of the source buffer: `src_w * src_h * 3`.
     pub fn src_len(&self) -> usize {
         self.src_len

@@ -281,16 +281,6 @@ pub struct RouteSpec {
     pub spacing_m: f64,
 }
 
-impl RouteSpec {
-    /// Poses at a constant speed and frame period: spacing = speed * period.
-    pub fn from_speed(count: usize, speed_mps: f64, period_s: f64) -> Self {
-        RouteSpec {
-            count,
-            spacing_m: speed_mps * period_s,
-        }
-    }
-}
-
 /// A directed lane: one direction of travel over one lanelet.
 #[derive(Debug, Clone)]
 struct Lane {
@@ -493,16 +483,6 @@ impl TrajectorySampler {
             longest_m,
             attempts: ATTEMPTS,
         })
-    }
-
-    /// Distance from a point to the nearest centreline vertex of any lane, metres. Used to tell
-    /// a pose "off the map" from one on it.
-    pub fn distance_to_lanes_m(&self, p: &Point2<f64>) -> f64 {
-        self.lanes
-            .iter()
-            .flat_map(|l| l.points.iter())
-            .map(|q| (q - p).norm())
-            .fold(f64::INFINITY, f64::min)
     }
 }
 
