@@ -3,7 +3,7 @@
 //! The runtime computes these once at start from the rig and feeds them to the exported head
 //! as data, so a recalibrated car changes the tables, not the weights. They must equal the
 //! Python reference `bevloc_model.warp.warp_tables_numpy` bit for bit; the formulas and their
-//! exact order of operations are in `model/README.md` ("Warp tables"). Every step below is
+//! exact order of operations are in `docs/formats/warp-tables.md`. Every step below is
 //! binary64 in that order (Rust never fuses a multiply-add on its own), one correctly rounded
 //! `sqrt`, no transcendental function, and one rounding to binary32 at the end.
 

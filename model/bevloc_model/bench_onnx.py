@@ -1,6 +1,6 @@
 """Latency of an exported pair through onnxruntime: six trunk calls + one head call per frame.
 
-    python -m bevloc_model.bench_onnx --onnx runs/edge/export/f32 --data /work/data/tokyo-test --threads 1
+    python -m bevloc_model.bench_onnx --onnx runs/edge/export/f32 --data data/tokyo-test --threads 1
 
 Prints the median over ``--frames`` frames (after 3 warm-up frames) of the trunk calls, the
 head call and their sum, and the time of the numpy warp tables (once per rig in the runtime).

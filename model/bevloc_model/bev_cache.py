@@ -2,7 +2,7 @@
 
 The BEV features (trunk x 6, View Relation, view fusion) depend on the images and the rig
 only, not on the initial-pose deviation, which only moves the map. While the front end is
-frozen (the matching head's first stage, ``model/README.md`` "Heads"), each sample's BEV is
+frozen (the matching head's first stage, ``model/doc/experiments.md`` "Heads"), each sample's BEV is
 computed once, here, through onnxruntime exactly as the runtime computes it, and the head
 then trains on fresh deviations at a fraction of the cost of the whole network.
 

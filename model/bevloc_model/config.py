@@ -268,7 +268,7 @@ class RunConfig:
 class DataConfig:
     """Dataset folders (relative paths are relative to the working directory)."""
 
-    train_dir: str = "/work/data/karlsruhe-train"
+    train_dir: str = "data/karlsruhe-train"
     val_dir: str = ""
     num_workers: int = 1
     val_max_pairs: int = 512

@@ -1,9 +1,9 @@
 """Evaluation on a dataset folder: the paper's metrics beside the baselines, as JSON, a
 markdown table and an error-CDF plot.
 
-    python -m bevloc_model.evaluate --checkpoint runs/edge/best.pt --data /work/data/tokyo-test \
+    python -m bevloc_model.evaluate --checkpoint runs/edge/best.pt --data data/tokyo-test \
         --out runs/edge/eval-tokyo
-    python -m bevloc_model.evaluate --onnx runs/edge/export/int8-qop --data /work/data/tokyo-test \
+    python -m bevloc_model.evaluate --onnx runs/edge/export/int8-qop --data data/tokyo-test \
         --out runs/edge/eval-tokyo-qop --update-manifest
 
 Rows:

@@ -1,6 +1,6 @@
 """ONNX export (opset 17, static shapes) of the trunk, the view and the head, with a parity gate.
 
-    python -m bevloc_model.export --checkpoint runs/edge/best.pt --data /work/data/karlsruhe-val \
+    python -m bevloc_model.export --checkpoint runs/edge/best.pt --data data/karlsruhe-val \
         --out runs/edge/export
 
 writes ``<out>/f32/{trunk.onnx, view.onnx, head.onnx, manifest.json, golden.safetensors}``. The graphs are

@@ -142,7 +142,7 @@ def build_manifest(variant: str, folder: Path, cfg: ModelConfig, feat_shape: tup
         "bev_grid": {"x_min": b.x_min, "x_max": b.x_max, "y_min": b.y_min, "y_max": b.y_max, "cell_m": b.cell_m,
                      "rows": b.rows, "cols": b.cols,
                      "layout": "row r: x = x_max - (r + 0.5) cell (row 0 ahead); col c: y = y_max - (c + 0.5) cell"},
-        "warp": {"spec": "model/README.md, 'Warp tables'", "topview": to_dict(t),
+        "warp": {"spec": "docs/formats/warp-tables.md", "topview": to_dict(t),
                  "topview_rows": t.rows, "topview_cols": t.cols,
                  "warp_index": {"dtype": "int64", "shape": [1, inp.n_cams, 4, b.rows * b.cols]},
                  "warp_weight": {"dtype": "float32", "shape": [1, inp.n_cams, 4, b.rows * b.cols]},

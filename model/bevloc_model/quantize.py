@@ -1,6 +1,6 @@
 """int8 post-training static quantization of an exported pair, in QDQ and QOperator formats.
 
-    python -m bevloc_model.quantize --export runs/edge/export --data /work/data/karlsruhe-train \
+    python -m bevloc_model.quantize --export runs/edge/export --data data/karlsruhe-train \
         --calib-samples 256
 
 reads ``<export>/f32/`` and writes ``<export>/int8-qdq/`` and ``<export>/int8-qop/`` (same

@@ -1,7 +1,7 @@
 """Reading a bevloc dataset folder (format 2) without torch: shards, images, margin maps,
 fresh and fixed deviations, mirror augmentation.
 
-The format is in ``model/README.md`` ("Shard format"). This module is what
+The format is in ``docs/formats/shard.md``. This module is what
 :mod:`bevloc_model.data` wraps for torch and what ``scripts/check_shard.py`` uses in CI; it
 needs numpy, safetensors and Pillow only.
 

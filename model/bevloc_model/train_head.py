@@ -1,6 +1,6 @@
 """Train the matching head on cached BEV grids with fresh deviations, under a time budget.
 
-Stage one of the matching model (model/README.md "Heads"): the front end (trunk, View
+Stage one of the matching model (model/doc/experiments.md, "Heads"): the front end (trunk, View
 Relation, view fusion) is the shipped bundle's, imported by :mod:`bevloc_model.import_onnx`
 and frozen, so each sample's BEV grid comes from :mod:`bevloc_model.bev_cache` and only the
 head trains. Every use of a sample draws a fresh deviation (the dataset's bounds) and
@@ -397,15 +397,19 @@ def main(argv: list[str] | None = None) -> int:
     logf.close()
     if model.head.matching is None:
         return 0
-    # Calibrate sigma on the held-out towns with the best weights and store it in best.pt.
+    if not (out / "best.pt").exists():
+        # A resumed run keeps the checkpoint's best score: no validation of this run beat it.
+        print(f"no validation beat the resumed checkpoint's score {state['best']['score']:.4f}: "
+              f"{out / 'best.pt'} not written", flush=True)
+        return 0
+    # Calibrate sigma on the held-out towns with the best weights and store it in best.pt,
+    # keeping its provenance (earlier_runs, train_config).
     best = load_checkpoint(out / "best.pt")
     model.load_state_dict(best["model"])
     model.to(device)
     calib, _ = calibrate_sigma(model, val_loader)
-    best_state = dict(best["train_state"])
-    save_atomic({**_fp16_payload(model), **{k: best[k] for k in ("step", "samples_seen", "train_config") if k in best},
-                 "train_state": best_state, "val": best["val"], "sigma_calibration": calib},
-                out / "best.pt")
+    kept = {k: v for k, v in best.items() if k not in ("model", "model_config", "optimizer", "sigma_calibration")}
+    save_atomic({**_fp16_payload(model), **kept, "sigma_calibration": calib}, out / "best.pt")
     print(f"sigma scale {calib['scale']} -> coverage on val {calib['coverage_val']}")
     return 0
 

@@ -10,7 +10,7 @@ extrinsic jitter (or a recalibrated car) changes only the tables.
 The Rust runtime reimplements :func:`warp_tables_numpy` and must match it bit for bit, so every
 step is IEEE-754 double arithmetic with a fixed order of operations, one correctly rounded
 ``sqrt`` and no transcendental function (those differ between maths libraries). The exact
-formulas are in ``model/README.md`` ("Warp tables"); this module is their reference.
+formulas are in ``docs/formats/warp-tables.md``; this module is their reference.
 
 Both implementations (numpy and torch) are here and are tested to be equal exactly.
 """

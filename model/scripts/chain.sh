@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The matching model's whole chain, one command (model/README.md, "Heads"): data, import of the
+# The matching model's whole chain, one command (model/doc/experiments.md, "Heads"): data, import of the
 # shipped front end, BEV caches, train or resume the head within a time budget, export with the
 # parity gate, int8, evaluation on Tokyo, and shipping through the gate (ship.sh refuses an
 # artifact worse than the shipped one on today's Tokyo pairs).
@@ -54,6 +54,10 @@ init=(--init runs/imported.pt)
 $py -m bevloc_model.train_head "${init[@]}" --train "$train" --train-bev "$train.bev" \
     --val "$data/towns-val" --val-bev "$data/towns-val.bev" --out runs/matching --budget-min "$budget" "${extra[@]}"
 kill "$cache_pid" 2>/dev/null || true
+if [ ! -f runs/matching/best.pt ]; then
+  echo "chain: no validation beat the resumed checkpoint; nothing to commit or ship"
+  exit 0
+fi
 # The committed checkpoint: replaced only when the held-out towns' score improved.
 $py - <<'EOF'
 import shutil, torch
@@ -69,4 +73,4 @@ if old is None or new["val"]["score"] < old["val"]["score"]:
 else:
     print(f"checkpoint: kept {dst} (val score {old['val']['score']:.4f} <= {new['val']['score']:.4f})")
 EOF
-[ "$ship" = 1 ] && PY="$py" bash model/scripts/ship.sh runs/matching/best.pt edge "$data"
+[ "$ship" = 1 ] && PY="$py" bash model/scripts/ship.sh runs/matching/best.pt edge "$data" "$train"

@@ -7,7 +7,7 @@ margin map must give the map tensors the Rust encoder stored.
 Usage: python model/scripts/check_shard.py DATASET_DIR [--max-shards N] [--no-golden]
 
 Reads ``index.json`` and every listed shard with ``safetensors.numpy.load_file`` and checks
-each tensor against the format in ``model/README.md`` ("Shard format"). Prints a summary;
+each tensor against the format in ``docs/formats/shard.md``. Prints a summary;
 exits 1 on the first failing check (with the shard and tensor named), 2 on a usage error.
 Needs numpy, safetensors and Pillow (``model/requirements-ci.txt``), not torch.
 """

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The datasets of the world issue's splits (model/README.md, "Splits"). Deterministic and
+# The datasets of the world issue's splits (model/doc/experiments.md, "Splits"). Deterministic and
 # resumable: rerunning the same command keeps every finished shard and continues with the rest.
 #   bash model/scripts/make_datasets.sh [DATA_DIR]        (default: data/ at the repository root)
 # Sizes at format 2 (JPEG q95, K = 0): about 0.12 MB per sample, so towns-train is about 12 GB.

@@ -7,17 +7,18 @@
 # ops reach tract's int8 kernels; tract runs QDQ in f32) to model/artifacts/<name>/, with one
 # golden sample each, so that the shipped artifacts stay under 40 MB. int8-qdq stays under
 # runs/, measured.
-#   bash model/scripts/ship.sh CHECKPOINT [NAME] [DATA_DIR]
+#   bash model/scripts/ship.sh CHECKPOINT [NAME] [DATA_DIR] [CALIB_DIR]
 # Needs the model venv (torch, onnx, onnxruntime; PY=... picks its python) and the datasets of
-# make_datasets.sh (towns-val for parity and golden, towns-train for calibration, tokyo-test).
+# make_datasets.sh (towns-val for parity and golden, tokyo-test) and a training set for the int8
+# calibration (CALIB_DIR, default DATA_DIR/towns-train; chain.sh passes the one it trained on).
 set -euo pipefail
-ckpt="$1"; name="${2:-edge}"; data="${3:-data}"
+ckpt="$1"; name="${2:-edge}"; data="${3:-data}"; calib="${4:-$data/towns-train}"
 py="${PY:-python}"
 cd "$(dirname "$0")/../.."
 exp="runs/ship-$name"
 rm -rf "$exp"; mkdir -p "$exp"
 $py -m bevloc_model.export --checkpoint "$ckpt" --data "$data/towns-val" --out "$exp" --golden-samples 1
-$py -m bevloc_model.quantize --export "$exp" --data "$data/towns-train" --calib-samples 256
+$py -m bevloc_model.quantize --export "$exp" --data "$calib" --calib-samples 256
 for v in f32 int8-qdq int8-qop; do
   $py -m bevloc_model.evaluate --onnx "$exp/$v" --data "$data/tokyo-test" \
       --out "$exp/eval-tokyo-$v" --update-manifest

@@ -3,7 +3,7 @@
 For the default rig (calib/rigs/nuscenes_like.json) and a fixed jittered copy of it, it stores
 the exact vehicle_from_camera rows, the SHA-256 of each table's raw little-endian C-order
 bytes (index i64 [C, 4, N], weight f32 [C, 4, N], coverage f32 [N]) and a few hundred sampled
-entries. Run from the repository root: /work/venv-torch/bin/python model/scripts/write_warp_golden.py
+entries. Run from the repository root: python model/scripts/write_warp_golden.py
 """
 
 import hashlib

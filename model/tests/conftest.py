@@ -1,9 +1,9 @@
 """Shared fixtures: the configs, and small synthetic datasets in the shard format.
 
-The tests never need /work/data: a dataset folder is synthesised (``synth_shards.py``) with
+The tests never need a generated dataset (data/): a dataset folder is synthesised (``synth_shards.py``) with
 random images, random margin maps, random stored map tensors (with masks), targets within the
 perturbation bounds and the default rig with a small per-sample jitter, exactly in the layout
-of model/README.md ("Shard format").
+of docs/formats/shard.md.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Synthetic dataset folders in the shard format (``model/README.md``, "Shard format",
+"""Synthetic dataset folders in the shard format (``docs/formats/shard.md``,
 version 2), numpy + safetensors + Pillow only, for the tests (torch-free).
 
 Images are random, the margin map holds a few random polylines and a pole inside the margin

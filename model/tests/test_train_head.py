@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from bevloc_model.checkpoint import load_checkpoint
+from bevloc_model.checkpoint import load_checkpoint, save_atomic
 from bevloc_model.config import to_dict
 from bevloc_model.train_head import fit_sigma_scale, main
 from synth_shards import make_dataset
@@ -60,6 +60,18 @@ def test_trains_checkpoints_calibrates_and_resumes(tmp_path: Path) -> None:
     assert len(again["earlier_runs"]) == 2 and again["earlier_runs"][0]["args"]["init"] == str(init)
     # Its last step ran 2 samples (1 step of 2) into the new cycle's 200-step warm-up.
     assert again["optimizer"]["param_groups"][0]["lr"] == pytest.approx(1e-3 * 2 / 200, rel=1e-3)
+    # A best.pt re-written at the end (sigma calibration) keeps the provenance of the run.
+    kept = load_checkpoint(out / "best.pt")
+    assert "earlier_runs" in kept and kept["train_config"]["trainer"] == "bevloc_model.train_head"
+    # A resumed run that never beats the checkpoint's score writes no best.pt and says so,
+    # so chain.sh commits and ships nothing.
+    unbeatable = load_checkpoint(out / "last.pt")
+    unbeatable["train_state"]["best"] = {**unbeatable["train_state"]["best"], "score": -1.0}
+    save_atomic(unbeatable, tmp_path / "unbeatable.pt")
+    out2 = tmp_path / "run2"
+    args2 = [a if a != str(out) else str(out2) for a in common]
+    assert main(["--resume", str(tmp_path / "unbeatable.pt"), "--budget-min", "100", "--max-samples", "14", *args2]) == 0
+    assert (out2 / "last.pt").exists() and not (out2 / "best.pt").exists()
     # Re-validation and sigma re-calibration of a checkpoint (bevloc_model.calibrate): the
     # weights stay, the held-out record and the resumable best are measured again.
     from bevloc_model.calibrate import main as calibrate

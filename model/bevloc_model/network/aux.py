@@ -14,7 +14,7 @@ from torch import nn
 
 from ..config import BevGridConfig
 
-# bev_truth's grid (model/README.md, "Shard format").
+# bev_truth's grid (docs/formats/shard.md.
 TRUTH_X_MAX, TRUTH_Y_MAX, TRUTH_CELL = 30.0, 15.0, 0.5
 
 

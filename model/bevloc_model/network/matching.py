@@ -341,7 +341,7 @@ class MatchingHead(nn.Module):
         # by the rest. A sharp peak reads as the window (no pull from far modes); a flat
         # posterior (no cue along the road) falls back towards the full mean instead of one
         # arbitrary peak. Better on every axis than either alone on the held-out towns
-        # (model/scripts/readout_study.py, model/README.md "Heads").
+        # (model/scripts/readout_study.py, model/doc/experiments.md, "Heads").
         delta = mass * window_mean + (1.0 - mass) * mean
         sigma = torch.sqrt(var * self.sigma_scale**2 + self.sigma_floor**2)
         return MatchingOutput(delta, sigma, logits, window_mean)

@@ -4,7 +4,7 @@
 //! samples: compressed images, the map around the true pose with the perturbation's margin,
 //! optionally K Rust-encoded reference perturbations), one `shard-NNNNN.json` sidecar per finished shard (its sample count, cue count and
 //! SHA-256, the record that lets a resumed run skip it) and `index.json` ([`DatasetIndex`]).
-//! The tensors are documented in `model/README.md`, "Shard format".
+//! The tensors are documented in `docs/formats/shard.md`.
 //!
 //! Sample `i` is made from its own RNG, [`sample_rng`]`(seed, i)`, so its content depends only
 //! on the seed, `i` and the fixed configuration ([`DatasetMeta`]), never on threads, shard

@@ -6,7 +6,7 @@ use super::error::DatasetError;
 use super::layout::{LM_ELEMENT_COLS, LM_RUN_COLS, MAP_ELEMENTS, MAP_VECTORS, SampleLayout};
 
 /// The map around the true pose, in the true vehicle frame, as the rows of the shard's ragged
-/// `lm_*` tensors (see `model/README.md`, "Shard format"). Indices are relative to this
+/// `lm_*` tensors (see `docs/formats/shard.md`. Indices are relative to this
 /// sample: `first_run` counts from its first run, `first_point` from its first point.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct MarginMap {
