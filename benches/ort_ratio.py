@@ -2,6 +2,7 @@
 """tract (bevloc's step) against onnxruntime on the same model, in the same run.
 
     taskset -c 0,1 python3 benches/ort_ratio.py [--variant f32|int8-qop] [--runs 50] [--no-cargo]
+        [--json FILE]
 
 1. Runs the criterion bench of the whole step (``cargo bench -p bevloc-benches --bench step
    -- step/``) unless --no-cargo, and reads its medians from target/criterion.
@@ -10,7 +11,9 @@
    median over --runs. bevloc fuses the views in Rust; for onnxruntime the fusion is built
    here as the ONNX graph the model's exported form used to be (a Gather, Mul and Add per
    camera and tap, one Div), so that onnxruntime runs all of the network in its own kernels.
-3. Prints both and the ratio onnxruntime / bevloc (above 1: bevloc is faster).
+3. Prints both and the ratio onnxruntime / bevloc (above 1: bevloc is faster), and with
+   --json writes them with the command and the CPU they were taken on (docs/figures.md reads
+   that file: python3 docs/make_figures.py).
 
 The comparison is conservative for bevloc: its step also decodes, crops and resizes six
 1600x900 frames and queries and encodes the map; onnxruntime gets the 320x128 inputs ready.
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -114,11 +118,30 @@ def criterion_median_ms(variant: str, threads: int) -> float | None:
     return json.loads(d.read_text())["median"]["point_estimate"] / 1e6
 
 
+def cpu_summary() -> str:
+    """The CPU model, core count and SIMD flags, as board/src/machine.rs prints them."""
+    named = ["avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "asimd", "asimddp", "sve", "sve2"]
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return "unknown CPU (no /proc/cpuinfo)"
+    fields: dict[str, str] = {}
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
+    model = fields.get("model name") or fields.get("Model name") or fields.get("CPU part") or "unknown CPU"
+    flags = (fields.get("flags") or fields.get("Features") or "").split()
+    present = [f for f in named if f in flags] or ["none named"]
+    cores = len(os.sched_getaffinity(0))
+    return f"{model}, {cores} cores, flags {' '.join(present)}"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variant", default="f32", choices=["f32", "int8-qop"])
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--no-cargo", action="store_true", help="reuse the last criterion results")
+    ap.add_argument("--json", type=Path, default=None, help="also write the figures, command and CPU here")
     args = ap.parse_args()
     if not args.no_cargo:
         subprocess.run(["cargo", "bench", "-p", "bevloc-benches", "--bench", "step", "--", "step/"],
@@ -133,9 +156,17 @@ def main() -> int:
             print(f"no criterion result for step/{args.variant}/{t}t: run without --no-cargo", file=sys.stderr)
             return 1
         print(f"| bevloc step, {t} thread(s), frames to pose | {ms:.1f} |")
-    ms2 = criterion_median_ms(args.variant, 2)
-    assert ms2 is not None
+    ms1, ms2 = criterion_median_ms(args.variant, 1), criterion_median_ms(args.variant, 2)
+    assert ms1 is not None and ms2 is not None
     print(f"\nratio onnxruntime / bevloc (2 threads): {ort_ms / ms2:.2f}x (above 1: bevloc is faster)")
+    if args.json is not None:
+        record = {"command": "python3 benches/ort_ratio.py " + " ".join(sys.argv[1:]), "cpu": cpu_summary(),
+                  "date": time.strftime("%Y-%m-%d"), "variant": args.variant,
+                  "onnxruntime": ort.__version__, "onnxruntime_2t_ms": ort_ms,
+                  "bevloc_step_ms": {"1": ms1, "2": ms2}, "ratio_2t": ort_ms / ms2}
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(record, indent=1) + "\n")
+        print(f"wrote {args.json}")
     return 0
 
 

@@ -72,8 +72,9 @@ pub struct DemoArgs {
     /// Model bundle folder (manifest.json, trunk.onnx, head.onnx); default: the shipped f32.
     #[arg(long, value_name = "DIR")]
     pub model: Option<PathBuf>,
-    /// Frames on the route (1 m apart).
-    #[arg(long, default_value_t = 100)]
+    /// Frames on the route (1 m apart). The default shows the refinement in well under a
+    /// minute after the build; 100 or more give steadier figures.
+    #[arg(long, default_value_t = 20)]
     pub frames: usize,
     /// Seed of the route, the initial-pose errors and the looks (default 1: a route that stays
     /// where the Tokyo map has elements; seed 0's leaves them for 37 of 100 frames).
@@ -86,7 +87,7 @@ pub struct DemoArgs {
     #[arg(long, value_name = "DIR", default_value = "out/demo")]
     pub out: PathBuf,
     /// Write an overlay every N frames (0: none).
-    #[arg(long, default_value_t = 25)]
+    #[arg(long, default_value_t = 10)]
     pub overlay_every: usize,
 }
 

@@ -1,12 +1,16 @@
 //! `bevloc demo`: a simulated route on the bundled map, rig and model, frame by frame.
 
+use std::time::Instant;
+
 use anyhow::Context;
 use bevloc_capture::{FrameSet, FrameSource};
 use bevloc_runtime::{SimOptions, SimPath, SimSource, Status, error_in_vehicle, from_xyyaw};
 use bevloc_sim::Perturbation;
+use serde_json::json;
 
 use crate::cli::{DEFAULT_MAP, DEFAULT_MODEL, DemoArgs};
 use crate::inputs::{load_rig, load_sim_world};
+use crate::machine::cpu_summary;
 use crate::overlay::draw_map;
 use crate::session::{axes, localizer, mae, open_bundle, quantile, tree_path};
 
@@ -14,6 +18,8 @@ use crate::session::{axes, localizer, mae, open_bundle, quantile, tree_path};
 const PERIOD_NS: u64 = 100_000_000;
 
 pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let cpu = cpu_summary();
     let map_path = args.map.clone().unwrap_or_else(|| tree_path(DEFAULT_MAP));
     let model_dir = args
         .model
@@ -48,6 +54,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         bundle.manifest.variant,
         args.threads
     );
+    println!("cpu: {cpu}");
     println!(
         "frame  status        x (m)      y (m)   yaw (deg) | error lon/lat (m), yaw (deg): refined   [initial]         | ms"
     );
@@ -61,6 +68,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         .unwrap_or(0);
     let mut overlays = Vec::new();
     let mut i = 0usize;
+    let mut first_frame_s = None;
     while source.next_set(&mut set)? {
         let (Some(initial), Some(truth)) = (set.initial, set.truth) else {
             anyhow::bail!("simulated set {i} has no initial or true pose");
@@ -101,6 +109,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
             e0[2].to_degrees(),
             est.latency.total_ms
         );
+        first_frame_s.get_or_insert(started.elapsed().as_secs_f64());
         if args.overlay_every > 0 && i.is_multiple_of(args.overlay_every) {
             let cam = &rig.cameras[front];
             let mut rgb = set.slots[front].bytes().to_vec();
@@ -130,28 +139,28 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     let (init_con, ref_con) = (only(&init_err), only(&ref_err));
     let con_init = format!("initial, the {n_con} constrained frames");
     let con_ref = format!("refined, the {n_con} constrained frames");
-    for (name, errs) in [
-        ("initial", &init_err),
-        ("refined", &ref_err),
-        (con_init.as_str(), &init_con),
-        (con_ref.as_str(), &ref_con),
+    let mut table = serde_json::Map::new();
+    for (name, key, errs) in [
+        ("initial", "initial", &init_err),
+        ("refined", "refined", &ref_err),
+        (con_init.as_str(), "initial_constrained", &init_con),
+        (con_ref.as_str(), "refined_constrained", &ref_con),
     ] {
         let [lon, lat, yaw] = axes(errs);
-        println!(
-            "| {name} | {:.3} | {:.3} | {:.3} |",
-            mae(&lon),
-            mae(&lat),
-            mae(&yaw)
+        let [lon, lat, yaw] = [mae(&lon), mae(&lat), mae(&yaw)];
+        println!("| {name} | {lon:.3} | {lat:.3} | {yaw:.3} |");
+        table.insert(
+            key.into(),
+            json!({"longitudinal_m": lon, "lateral_m": lat, "yaw_deg": yaw}),
         );
     }
     println!(
         "\n{} of {i} frames unconstrained (no map element within the BEV range: initial pose passed through)",
         i - n_con
     );
+    let (p50, p99) = (quantile(&lat, 0.5), quantile(&lat, 0.99));
     println!(
-        "latency per step: p50 {:.1} ms, p99 {:.1} ms (threads {}; wall time, includes no rendering)",
-        quantile(&lat, 0.5),
-        quantile(&lat, 0.99),
+        "latency per step: p50 {p50:.1} ms, p99 {p99:.1} ms (threads {}, unpinned; wall time, includes no rendering; {cpu})",
         args.threads
     );
     println!(
@@ -161,12 +170,32 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         quantile(&stages[2], 0.5),
         quantile(&stages[3], 0.5)
     );
-    if let Some(kb) = peak_rss_kib() {
-        println!(
-            "peak RSS: {:.1} MiB (VmHWM, whole process: map, renderer, model, buffers)",
-            kb as f64 / 1024.0
-        );
+    let rss_mib = peak_rss_kib().map(|kb| kb as f64 / 1024.0);
+    if let Some(mib) = rss_mib {
+        println!("peak RSS: {mib:.1} MiB (VmHWM, whole process: map, renderer, model, buffers)");
     }
+    let total_s = started.elapsed().as_secs_f64();
+    println!(
+        "time: first frame printed after {:.1} s, summary after {total_s:.1} s (from the start of the process)",
+        first_frame_s.unwrap_or(total_s)
+    );
+    let summary = json!({
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "cpu": cpu, "frames": i, "constrained_frames": n_con, "seed": args.seed,
+        "threads": args.threads, "model": bundle.manifest.model, "variant": bundle.manifest.variant,
+        "mae": table,
+        "latency_ms": {"p50": p50, "p99": p99},
+        "stage_p50_ms": {
+            "preprocess": quantile(&stages[0], 0.5), "trunk": quantile(&stages[1], 0.5),
+            "map": quantile(&stages[2], 0.5), "head": quantile(&stages[3], 0.5),
+        },
+        "peak_rss_mib": rss_mib,
+        "first_frame_s": first_frame_s, "total_s": total_s,
+    });
+    let path = args.out.join("summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&summary)?)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    println!("summary: {}", path.display());
     for p in &overlays {
         println!(
             "overlay (red: map at the initial pose, green: at the refined pose): {}",

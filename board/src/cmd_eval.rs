@@ -205,6 +205,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         let mut out = json!({
             "frames": i, "seed": args.seed, "map": map.name, "threads": args.threads,
             "command": std::env::args().collect::<Vec<_>>().join(" "),
+            "cpu": crate::machine::cpu_summary(),
             "mae": first["mae"], "p90": first["p90"], "latency_ms": first["latency_ms"],
             "variant": first["variant"],
             "initial_mae": init_mae, "initial_p90": init_p90,
@@ -234,53 +235,212 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
 /// One curve of the CDF plot: its name, colour and errors (lon m, lat m, yaw rad).
 type Curve<'a> = (&'a str, [u8; 3], Vec<[f64; 3]>);
 
+/// The CDF plot's size in pixels: three panels side by side under a title line.
+const CDF_SIZE: (u32, u32) = (1500, 480);
+
+/// The plot is drawn at this multiple of `CDF_SIZE` and scaled down: plotters' ab_glyph text
+/// places each glyph to a whole pixel (periods rose by a pixel at 13 px), and lines get
+/// smooth edges.
+const CDF_SUPERSAMPLE: u32 = 2;
+
+/// DejaVu Sans (board/assets/fonts/LICENSE_DEJAVU), embedded: plotters' ab_glyph text
+/// renders a registered font, so the plot needs no system font library.
+const CDF_FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+
+fn register_cdf_font() -> anyhow::Result<()> {
+    static REGISTERED: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| {
+        plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, CDF_FONT)
+            .is_ok()
+    });
+    anyhow::ensure!(ok, "the embedded plot font does not parse");
+    Ok(())
+}
+
+/// Points of the empirical CDF of `v` (sorted, >= 0) as a step line from 0 to `lim`: the
+/// fraction of frames with |error| ≤ x.
+fn cdf_steps(v: &[f64], lim: f64) -> Vec<(f64, f64)> {
+    let n = v.len().max(1) as f64;
+    let mut pts = vec![(0.0, 0.0)];
+    for (i, &e) in v.iter().enumerate() {
+        if e > lim {
+            pts.push((lim, i as f64 / n));
+            return pts;
+        }
+        pts.push((e, i as f64 / n));
+        pts.push((e, (i + 1) as f64 / n));
+    }
+    pts.push((lim, v.len() as f64 / n));
+    pts
+}
+
 /// Three panels (longitudinal 0-3 m, lateral 0-1.5 m, yaw 0-3 deg), each the fraction of
-/// frames (y, 0-1) with |error| below x; one colour per curve (legend in the eval output:
-/// grey initial, then blue, orange, green for the models in order).
+/// frames (y, 0-1) with |error| at most x, drawn with plotters: axes with units, ticks, a
+/// title per panel and a legend naming each curve with its MAE and p90, which are also marked
+/// on the curve (dot: MAE, triangle: p90). Colours as given (eval: grey initial, then blue,
+/// orange, green for the models in order).
 fn cdf_png(path: &Path, curves: &[Curve<'_>]) -> anyhow::Result<()> {
-    let (pw, ph, pad) = (400u32, 300u32, 20u32);
-    let (w, h) = (3 * pw, ph);
-    let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
-    let limits = [3.0, 1.5, 3.0];
-    for (k, lim) in limits.iter().enumerate() {
-        let x0 = k as u32 * pw + pad;
-        let (iw, ih) = (pw - 2 * pad, ph - 2 * pad);
-        for x in x0..x0 + iw {
-            img.put_pixel(x, pad + ih, image::Rgb([0, 0, 0]));
-        }
-        for y in pad..pad + ih {
-            img.put_pixel(x0, y, image::Rgb([0, 0, 0]));
-        }
-        for (_, color, errs) in curves {
-            let mut v: Vec<f64> = errs
-                .iter()
-                .map(|e| {
-                    if k == 2 {
-                        e[k].to_degrees().abs()
-                    } else {
-                        e[k].abs()
-                    }
-                })
-                .collect();
-            v.sort_by(f64::total_cmp);
-            for px in 0..iw {
-                let xv = lim * f64::from(px) / f64::from(iw);
-                let frac = v.partition_point(|&e| e <= xv) as f64 / v.len().max(1) as f64;
-                let py = pad + ih - (frac * f64::from(ih)).round() as u32;
-                for dy in 0..2 {
-                    let y = (py + dy).min(h - 1);
-                    img.put_pixel(x0 + px, y, image::Rgb(*color));
+    use plotters::prelude::*;
+    register_cdf_font()?;
+    let s = CDF_SUPERSAMPLE;
+    let (si, sf) = (s as i32, f64::from(s));
+    let (w, h) = (CDF_SIZE.0 * s, CDF_SIZE.1 * s);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let draw_err =
+            |e: DrawingAreaErrorKind<_>| anyhow::anyhow!("cannot draw the CDF plot: {e}");
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(draw_err)?;
+        let frames = curves.first().map_or(0, |c| c.2.len());
+        let root = root
+            .margin(8 * s, 0, 0, 0)
+            .titled(
+                &format!("Error CDF over {frames} frames: fraction of frames with |error| ≤ x"),
+                ("sans-serif", 20.0 * sf),
+            )
+            .map_err(draw_err)?
+            .margin(4 * s, 0, 0, 0);
+        let panels = [
+            ("longitudinal error", "|longitudinal error| (m)", "m", 3.0),
+            ("lateral error", "|lateral error| (m)", "m", 1.5),
+            ("yaw error", "|yaw error| (deg)", "deg", 3.0),
+        ];
+        for (k, (area, (title, x_desc, unit, lim))) in
+            root.split_evenly((1, 3)).iter().zip(panels).enumerate()
+        {
+            let mut chart = ChartBuilder::on(area)
+                .caption(title, ("sans-serif", 17.0 * sf))
+                .margin(12 * s)
+                .x_label_area_size(42 * s)
+                .y_label_area_size(52 * s)
+                .build_cartesian_2d(0f64..lim, 0f64..1f64)
+                .map_err(draw_err)?;
+            chart
+                .configure_mesh()
+                .x_desc(x_desc)
+                .y_desc("fraction of frames")
+                .x_labels(7)
+                .y_labels(6)
+                .max_light_lines(4)
+                .x_label_formatter(&|v| format!("{v:.1}"))
+                .y_label_formatter(&|v| format!("{v:.1}"))
+                .label_style(("sans-serif", 13.0 * sf))
+                .axis_desc_style(("sans-serif", 14.0 * sf))
+                .light_line_style(RGBColor(238, 238, 238).stroke_width(s))
+                .bold_line_style(RGBColor(215, 215, 215).stroke_width(s))
+                .axis_style(BLACK.stroke_width(s))
+                .draw()
+                .map_err(draw_err)?;
+            for (name, [r, g, b], errs) in curves {
+                let color = RGBColor(*r, *g, *b);
+                let mut v: Vec<f64> = errs
+                    .iter()
+                    .map(|e| if k == 2 { e[k].to_degrees() } else { e[k] }.abs())
+                    .collect();
+                v.sort_by(f64::total_cmp);
+                let (m, p90) = (mae(&v), quantile(&v, 0.9));
+                let frac = |x: f64| v.partition_point(|&e| e <= x) as f64 / v.len().max(1) as f64;
+                chart
+                    .draw_series(LineSeries::new(
+                        cdf_steps(&v, lim),
+                        color.stroke_width(2 * s),
+                    ))
+                    .map_err(draw_err)?
+                    .label(format!("{name} (MAE {m:.2} {unit}, p90 {p90:.2} {unit})"))
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 22 * si, y)], color.stroke_width(3 * s))
+                    });
+                if m <= lim {
+                    chart
+                        .draw_series([Circle::new((m, frac(m)), 5 * si, color.filled())])
+                        .map_err(draw_err)?;
+                }
+                if p90 <= lim {
+                    chart
+                        .draw_series([TriangleMarker::new((p90, 0.9), 6 * si, color.filled())])
+                        .map_err(draw_err)?;
                 }
             }
+            chart
+                .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+                .map_err(draw_err)?
+                .label("\u{25cf} MAE   \u{25b2} p90")
+                .legend(|(x, y)| EmptyElement::at((x, y)));
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .legend_area_size(30 * s)
+                .label_font(("sans-serif", 13.0 * sf))
+                .background_style(WHITE.mix(0.9))
+                .border_style(RGBColor(190, 190, 190).stroke_width(s))
+                .margin(8 * si)
+                .draw()
+                .map_err(draw_err)?;
         }
+        root.present().map_err(draw_err)?;
     }
-    img.save(path)
+    let img = image::RgbImage::from_raw(w, h, buf).context("CDF plot buffer size")?;
+    let (w, h) = CDF_SIZE;
+    image::imageops::resize(&img, w, h, image::imageops::FilterType::Triangle)
+        .save(path)
         .with_context(|| format!("cannot write {}", path.display()))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cdf_png_draws_three_panels_with_curves_and_legends() {
+        // Two synthetic curves: an initial pose spread over the axes' ranges and a model
+        // with a third of its errors, alternating signs (the plot takes |error|).
+        let n = 60;
+        let initial: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                let f = (i as f64 + 0.5) / n as f64 * if i % 2 == 0 { 1.0 } else { -1.0 };
+                [2.0 * f, 1.0 * f, (2.0 * f).to_radians()]
+            })
+            .collect();
+        let model: Vec<[f64; 3]> = initial.iter().map(|e| e.map(|x| x / 3.0)).collect();
+        let (grey, blue) = ([150u8, 150, 150], [40u8, 120, 255]);
+        let curves = vec![("initial", grey, initial), ("f32", blue, model)];
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("e.cdf.png");
+        cdf_png(&path, &curves).unwrap();
+
+        let img = image::open(&path).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), CDF_SIZE);
+        let (w, h) = CDF_SIZE;
+        let pw = w / 3;
+        let count = |x0: u32, x1: u32, y0: u32, y1: u32, f: &dyn Fn(&image::Rgb<u8>) -> bool| {
+            (y0..y1)
+                .flat_map(|y| (x0..x1).map(move |x| (x, y)))
+                .filter(|&(x, y)| f(img.get_pixel(x, y)))
+                .count()
+        };
+        for k in 0..3 {
+            let (x0, x1) = (k * pw, (k + 1) * pw);
+            let non_white = count(x0, x1, 0, h, &|p| p.0 != [255; 3]);
+            assert!(non_white > 5000, "panel {k}: {non_white} non-white pixels");
+            let mut colours: Vec<[u8; 3]> = (0..h)
+                .flat_map(|y| (x0..x1).map(move |x| (x, y)))
+                .map(|(x, y)| img.get_pixel(x, y).0)
+                .collect();
+            colours.sort_unstable();
+            colours.dedup();
+            assert!(colours.len() > 30, "panel {k}: {} colours", colours.len());
+            for c in [grey, blue] {
+                let on_curve = count(x0, x1, 0, h, &|p| p.0 == c);
+                assert!(on_curve > 150, "panel {k}: {on_curve} pixels of {c:?}");
+            }
+            // The legend sits in the plot's lower right, where no curve passes: its text is
+            // the only dark ink there (the axes lie further left and lower, the grid is light).
+            let legend = count(x0 + pw / 2, x1 - 14, h / 2, h - 62, &|p| {
+                p.0.iter().all(|&v| v < 110)
+            });
+            assert!(legend > 400, "panel {k}: {legend} dark legend pixels");
+        }
+    }
 
     #[test]
     fn coverage_counts_errors_within_one_sigma_per_axis() {

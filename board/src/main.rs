@@ -16,6 +16,7 @@ mod cmd_render;
 mod cmd_run;
 mod cmd_town;
 mod inputs;
+mod machine;
 mod overlay;
 mod pose_in;
 mod pose_out;

@@ -26,6 +26,26 @@ fn demo_prints_frames_a_summary_and_overlays() {
         dir.path().join("overlay_000.png").is_file()
             && dir.path().join("overlay_002.png").is_file()
     );
+    assert!(
+        stdout.contains("cpu: ") && stdout.contains("first frame printed after"),
+        "{stdout}"
+    );
+    // summary.json holds what the summary printed, with the machine it was taken on.
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["frames"], 3);
+    assert!(
+        summary["cpu"].as_str().is_some_and(|c| c.contains("cores")),
+        "{summary}"
+    );
+    let refined = summary["mae"]["refined"]["lateral_m"].as_f64().unwrap();
+    assert!(refined.is_finite() && refined >= 0.0, "{summary}");
+    let (p50, p99) = (
+        summary["latency_ms"]["p50"].as_f64().unwrap(),
+        summary["latency_ms"]["p99"].as_f64().unwrap(),
+    );
+    assert!(p50 > 0.0 && p99 >= p50, "{summary}");
+    assert!(summary["first_frame_s"].as_f64().unwrap() <= summary["total_s"].as_f64().unwrap());
 }
 
 #[test]
