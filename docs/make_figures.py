@@ -14,6 +14,8 @@ with the CPU it ran on:
 - benches/step_ir_baseline.json: the instruction gate's baseline;
 - docs/figures/measured.json: figures no tool writes as JSON, each row with its command and
   machine.
+A record may carry a `note` (added by whoever took it): what else ran on the machine, or
+anything else a reader needs to weigh the figure; the page prints it beside the figure.
 Plain Python (no numpy), so CI checks the page against the records.
 """
 
@@ -94,7 +96,7 @@ def model_section() -> list[str]:
         macs = m.get("macs", {}).get("frame_total", macs)
         size += sum(f.stat().st_size for f in path.parent.iterdir() if f.is_file())
         for key, name in (("initial", "initial"), ("refined", "refined"), ("refined_cue", "refined, a longitudinal cue in view"),
-                          ("refined_no_cue", "refined, no cue in view"), ("image_ablation", "image ablation (images zeroed)"),
+                          ("refined_no_cue", "refined, no cue in view"), ("image_ablation", "image ablation (images of another sample)"),
                           ("map_prior", "map-only prior")):
             if key not in t or (v != VARIANTS[0] and key in ("initial",)):
                 continue
@@ -147,6 +149,9 @@ def ratio_section() -> list[str]:
             "the figures to compare across machines.", "",
             "| bundle | bevloc 2 threads (ms) | bevloc 1 thread (ms) | onnxruntime 2 threads (ms) | ratio | machine | command |",
             "|---|---|---|---|---|---|---|", *[r for _, r in rows]]
+    if not rows:
+        out[-2:] = ["No record on this CPU yet: `taskset -c 0,1 python3 benches/ort_ratio.py --variant f32 "
+                    "--json docs/figures/ort-ratio-f32.json` (and `--variant int8-qop --no-cargo`) writes one."]
     gate = load(ROOT / "benches" / "step_ir_baseline.json")
     for name, ir in gate["ir"].items():
         out += ["", f"Instruction gate (`bash benches/ir_gate.sh`, CI): `{name}` = {ir:,} instructions under "
