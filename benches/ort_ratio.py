@@ -150,14 +150,15 @@ def main() -> int:
     print(f"| {args.variant} | median (ms) |\n|---|---|")
     ort_ms = ort_median_ms(bundle, args.runs, 2)
     print(f"| onnxruntime {ort.__version__}, 2 threads, model only | {ort_ms:.1f} |")
+    step_ms: dict[int, float] = {}
     for t in (1, 2):
         ms = criterion_median_ms(args.variant, t)
         if ms is None:
             print(f"no criterion result for step/{args.variant}/{t}t: run without --no-cargo", file=sys.stderr)
             return 1
         print(f"| bevloc step, {t} thread(s), frames to pose | {ms:.1f} |")
-    ms1, ms2 = criterion_median_ms(args.variant, 1), criterion_median_ms(args.variant, 2)
-    assert ms1 is not None and ms2 is not None
+        step_ms[t] = ms
+    ms1, ms2 = step_ms[1], step_ms[2]
     print(f"\nratio onnxruntime / bevloc (2 threads): {ort_ms / ms2:.2f}x (above 1: bevloc is faster)")
     if args.json is not None:
         record = {"command": "python3 benches/ort_ratio.py " + " ".join(sys.argv[1:]), "cpu": cpu_summary(),

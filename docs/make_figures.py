@@ -141,17 +141,18 @@ def ratio_section() -> list[str]:
             continue
         r = load(path)
         ms = need(r, "bevloc_step_ms", path)
-        rows.append((r, f"| {v} | {ms['2']:.1f} | {ms['1']:.1f} | {r['onnxruntime_2t_ms']:.1f} | **{r['ratio_2t']:.2f}x** "
-                        f"| {r['cpu']}{('; ' + r['note']) if r.get('note') else ''} | `taskset -c 0,1 {r['command']}` ({r['date']}) |"))
-    out += ["bevloc's whole step (decode, crop and resize six 1600x900 frames, the map, the graphs, the pose; "
-            "criterion medians) against onnxruntime's model alone on the prepared 320x128 inputs (median "
-            "of its runs), in one run; a ratio above 1 means bevloc is faster. Ratios taken in one run are "
-            "the figures to compare across machines.", "",
-            "| bundle | bevloc 2 threads (ms) | bevloc 1 thread (ms) | onnxruntime 2 threads (ms) | ratio | machine | command |",
-            "|---|---|---|---|---|---|---|", *[r for _, r in rows]]
-    if not rows:
-        out[-2:] = ["No record on this CPU yet: `taskset -c 0,1 python3 benches/ort_ratio.py --variant f32 "
-                    "--json docs/figures/ort-ratio-f32.json` (and `--variant int8-qop --no-cargo`) writes one."]
+        rows.append(f"| {v} | {ms['2']:.1f} | {ms['1']:.1f} | {r['onnxruntime_2t_ms']:.1f} | **{r['ratio_2t']:.2f}x** "
+                    f"| {r['cpu']}{('; ' + r['note']) if r.get('note') else ''} | `taskset -c 0,1 {r['command']}` ({r['date']}) |")
+    out.append("bevloc's whole step (decode, crop and resize six 1600x900 frames, the map, the graphs, the pose; "
+               "criterion medians) against onnxruntime's model alone on the prepared 320x128 inputs (median "
+               "of its runs), in one run; a ratio above 1 means bevloc is faster. Ratios taken in one run are "
+               "the figures to compare across machines.")
+    if rows:
+        out += ["", "| bundle | bevloc 2 threads (ms) | bevloc 1 thread (ms) | onnxruntime 2 threads (ms) | ratio "
+                "| machine | command |", "|---|---|---|---|---|---|---|", *rows]
+    else:
+        out += ["", "No record yet: `taskset -c 0,1 python3 benches/ort_ratio.py --variant f32 "
+                "--json docs/figures/ort-ratio-f32.json` (and `--variant int8-qop --no-cargo`) writes one."]
     gate = load(ROOT / "benches" / "step_ir_baseline.json")
     for name, ir in gate["ir"].items():
         out += ["", f"Instruction gate (`bash benches/ir_gate.sh`, CI): `{name}` = {ir:,} instructions under "

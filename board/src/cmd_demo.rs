@@ -163,12 +163,10 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         "latency per step: p50 {p50:.1} ms, p99 {p99:.1} ms (threads {}, unpinned; wall time, includes no rendering; {cpu})",
         args.threads
     );
+    let stage_p50 = stages.each_ref().map(|s| quantile(s, 0.5));
     println!(
         "stage p50: preprocess {:.1} ms, trunk {:.1} ms, map {:.1} ms, head {:.1} ms",
-        quantile(&stages[0], 0.5),
-        quantile(&stages[1], 0.5),
-        quantile(&stages[2], 0.5),
-        quantile(&stages[3], 0.5)
+        stage_p50[0], stage_p50[1], stage_p50[2], stage_p50[3]
     );
     let rss_mib = peak_rss_kib().map(|kb| kb as f64 / 1024.0);
     if let Some(mib) = rss_mib {
@@ -186,8 +184,8 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         "mae": table,
         "latency_ms": {"p50": p50, "p99": p99},
         "stage_p50_ms": {
-            "preprocess": quantile(&stages[0], 0.5), "trunk": quantile(&stages[1], 0.5),
-            "map": quantile(&stages[2], 0.5), "head": quantile(&stages[3], 0.5),
+            "preprocess": stage_p50[0], "trunk": stage_p50[1],
+            "map": stage_p50[2], "head": stage_p50[3],
         },
         "peak_rss_mib": rss_mib,
         "first_frame_s": first_frame_s, "total_s": total_s,
