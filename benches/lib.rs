@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use bevloc_calib::Rig;
 use bevloc_capture::{FrameSet, FrameSource, StreamSpec};
 use bevloc_map::HdMap;
-use bevloc_runtime::{SimOptions, SimPath, SimSource};
 use bevloc_sim::Perturbation;
+use bevloc_sim::{SimFrameOptions, SimFrameSource, SimPath};
 use nalgebra::Isometry2;
 
 /// The repository root.
@@ -37,10 +37,10 @@ pub fn inputs() -> Inputs {
     )
     .expect("the bundled map loads");
     let rig = Rig::load(root().join("calib/rigs/nuscenes_like.json")).expect("the rig loads");
-    let mut src = SimSource::new(
+    let mut src = SimFrameSource::new(
         &map,
         &rig,
-        SimOptions {
+        SimFrameOptions {
             seed: 1,
             path: SimPath::Random { frames: 1 },
             perturbation: Perturbation::PAPER,

@@ -6,8 +6,8 @@
 
 Sources, each written by the command it records (which the page prints beside the figure),
 with the CPU it ran on:
-- docs/figures/eval-tokyo.json (+ .cdf.png): `bevloc eval --json`, accuracy through the runtime;
-- docs/figures/demo.json: `bevloc demo`'s out/demo/summary.json;
+- docs/figures/eval-tokyo.json (+ .cdf.png): `bevloc-host eval --json`, accuracy through the runtime;
+- docs/figures/demo.json: `bevloc-host demo`'s out/demo/summary.json;
 - docs/figures/ort-ratio-<variant>.json: `benches/ort_ratio.py --json`;
 - model/artifacts/edge/<variant>/manifest.json: the shipped model's onnxruntime evaluation on
   Tokyo (written by ship.sh), MACs and files;

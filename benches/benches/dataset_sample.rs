@@ -1,4 +1,4 @@
-//! The cost of one training sample as `bevloc dataset` makes it: the true pose, six cameras
+//! The cost of one training sample as `bevloc-host dataset` makes it: the true pose, six cameras
 //! rendered at the model's 320x128 input, each compressed to JPEG, the BEV truth, the margin
 //! map around the true pose, on the Karlsruhe map with the default options (no stored
 //! perturbations; `make_k1` adds one, the Rust-encoded reference tensors). Samples 0..16 are

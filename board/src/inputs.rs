@@ -46,13 +46,6 @@ pub fn load_map(path: &Path) -> anyhow::Result<HdMap> {
     Ok(map)
 }
 
-/// The simulated world of a map file ([`bevloc_sim::sim_world`]: its unmapped dashes mapped at
-/// the phase they are painted at). `demo`, `eval`, `render` and a simulated `run` render it and
-/// give it to the localizer, so the map the network gets holds the dashes the cameras see.
-pub fn load_sim_world(path: &Path) -> anyhow::Result<HdMap> {
-    Ok(bevloc_sim::sim_world(&load_map(path)?))
-}
-
 /// The rig path: the flag, else the source tree's default rig if it exists.
 pub fn rig_path(flag: Option<&Path>) -> anyhow::Result<PathBuf> {
     if let Some(p) = flag {

@@ -7,7 +7,7 @@ use std::fs::File;
 use std::io::Write;
 use std::net::{SocketAddr, UdpSocket};
 
-use bevloc_runtime::{Latency, PoseEstimate, Status};
+use bevloc_runtime::{CameraFaultAt, Latency, PoseEstimate, Status};
 use serde::Serialize;
 
 use crate::inputs::BadInput;
@@ -101,6 +101,10 @@ pub struct Extras<'a> {
     pub delta: Option<[f64; 3]>,
     #[serde(skip_serializing_if = "<[u8]>::is_empty")]
     pub missing_cameras: &'a [u8],
+    /// Why each missing camera gave no features (`no_frame`, `decode`, `resize`,
+    /// `inference`), as data rather than only a log line.
+    #[serde(skip_serializing_if = "<[CameraFaultAt]>::is_empty")]
+    pub camera_faults: &'a [CameraFaultAt],
     #[serde(skip_serializing_if = "Option::is_none")]
     pub map_elements: Option<u32>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -199,6 +203,7 @@ pub fn pose_record<'a>(
             initial: Some(initial),
             delta: Some(est.delta),
             missing_cameras: &est.missing_cameras,
+            camera_faults: &est.camera_faults,
             map_elements: Some(est.map_elements),
             initial_age_ms: None,
             latency: Some(est.latency),
@@ -228,6 +233,7 @@ pub fn fault_record<'a>(
             initial: None,
             delta: None,
             missing_cameras: &[],
+            camera_faults: &[],
             map_elements: None,
             initial_age_ms,
             latency: None,
@@ -324,6 +330,7 @@ impl Sink {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use bevloc_runtime::CameraFault;
 
     #[test]
     fn the_covariance_turns_with_the_car() {
@@ -357,6 +364,11 @@ mod tests {
             sigma: None,
             status: Status::Degraded,
             missing_cameras: heapless::Vec::from_slice(&[4]).unwrap(),
+            camera_faults: heapless::Vec::from_slice(&[CameraFaultAt {
+                camera: 4,
+                fault: CameraFault::Decode,
+            }])
+            .unwrap(),
             map_elements: 12,
             latency: Latency::default(),
         };
@@ -370,6 +382,8 @@ mod tests {
         assert_eq!(v["pose"]["covariance"].as_array().unwrap().len(), 36);
         assert_eq!(v["bevloc"]["status"], "degraded");
         assert_eq!(v["bevloc"]["missing_cameras"][0], 4);
+        assert_eq!(v["bevloc"]["camera_faults"][0]["camera"], 4);
+        assert_eq!(v["bevloc"]["camera_faults"][0]["fault"], "decode");
         let f = fault_record(&out, 8, 5, Outcome::StaleInitial, Some(300.0), "stale");
         let v = serde_json::to_value(&f).unwrap();
         assert!(v.get("pose").is_none());
@@ -391,6 +405,7 @@ mod tests {
             sigma: Some([2.0, 1.0, 0.1]),
             status: Status::Ok,
             missing_cameras: heapless::Vec::new(),
+            camera_faults: heapless::Vec::new(),
             map_elements: 12,
             latency: Latency::default(),
         };

@@ -1,4 +1,4 @@
-"""A torch Dataset over a bevloc dataset folder (``index.json`` + safetensors shards).
+"""A torch Dataset over a bevloc-host dataset folder (``index.json`` + safetensors shards).
 
 All reading, decoding, deviation drawing and mirroring is numpy-level, in
 :mod:`bevloc_model.shard_reader` (torch-free, tested in CI); this module turns its items into

@@ -24,6 +24,7 @@ from safetensors.numpy import save_file
 
 from .config import ModelConfig, to_dict
 from .digest import sha256
+from .map_encode import ATTRIBUTES, ATTRS, MAX_ELEMENTS, MAX_VECTORS
 
 MANIFEST_FORMAT = "bevloc-model-manifest"
 MANIFEST_VERSION = 2  # 2: view.onnx; the head starts at the fused BEV grid
@@ -108,6 +109,14 @@ def _module_argv() -> list[str]:
     return [name, *sys.argv[1:]]
 
 
+def map_tensor_layout() -> dict[str, Any]:
+    """The head's map input as the runtime's encoder must write it: the shape per frame, the
+    attribute order and the mask inputs (checked by the runtime against bevloc-core at load)."""
+    return {"input": "map", "shape": [MAX_ELEMENTS, MAX_VECTORS, ATTRS], "attributes": list(ATTRIBUTES),
+            "element_mask": "element_mask", "vector_mask": "vector_mask",
+            "spec": "docs/formats/map-tensor.md"}
+
+
 def build_manifest(variant: str, folder: Path, cfg: ModelConfig, feat_shape: tuple[int, ...],
                    checkpoint: dict[str, Any] | None, checkpoint_path: str | None,
                    data_index: dict[str, Any] | None, parity: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
@@ -147,6 +156,7 @@ def build_manifest(variant: str, folder: Path, cfg: ModelConfig, feat_shape: tup
                  "warp_index": {"dtype": "int64", "shape": [1, inp.n_cams, 4, b.rows * b.cols]},
                  "warp_weight": {"dtype": "float32", "shape": [1, inp.n_cams, 4, b.rows * b.cols]},
                  "coverage": {"dtype": "float32", "shape": [1, b.rows * b.cols]}},
+        "map_tensor": map_tensor_layout(),
         "output": {"name": "delta", "shape": [1, 3], "dtype": "float32",
                    "meaning": "init_from_true estimate (dx m, dy m, dyaw rad) in the initial vehicle frame; "
                               "refined world_from_vehicle = world_from_init * delta"},

@@ -41,10 +41,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-# encode.rs
+# The map tensor's shape: bevloc-core's MAP_ELEMENTS, MAP_VECTORS, MAP_ATTRS on the Rust side
+# (core/src/limits.rs). Python's one copy: the dataset reader and the manifest take it from
+# here, and the Rust side checks both contracts (index.json `tensors`, manifest `map_tensor`).
 MAX_ELEMENTS = 32
 MAX_VECTORS = 128
 ATTRS = 8
+#: The attributes of one vector, by index (docs/formats/map-tensor.md; encode.rs).
+ATTRIBUTES = ("x_start", "y_start", "x_end", "y_end", "shape", "class", "start_is_real", "end_is_real")
+# encode.rs
 MAX_VECTOR_LENGTH_M = np.float32(1.0)
 BEND_TOLERANCE_M = np.float32(0.05)
 DISTANCE_KEY_STEP_M = np.float32(0.01)

@@ -1,4 +1,4 @@
-"""Reading a bevloc dataset folder (format 2) without torch: shards, images, margin maps,
+"""Reading a bevloc-host dataset folder (index format 3, shard format 2) without torch: shards, images, margin maps,
 fresh and fixed deviations, mirror augmentation.
 
 The format is in ``docs/formats/shard.md``. This module is what
@@ -8,12 +8,14 @@ needs numpy, safetensors and Pillow only.
 Why lazy: shards are opened with ``safetensors.safe_open`` (memory-mapped) the first time a
 sample of theirs is read, and only that sample's rows are read, so DataLoader workers share
 the page cache. A shard is checked when it is opened: its size against ``index.json`` (a
-truncated file is named as such before it is parsed), then every tensor's dtype and shape;
-a mismatch names the shard, the tensor, the expected and the actual value.
+truncated file is named as such before it is parsed), then every tensor's dtype and shape
+against the schema that ``index.json`` carries (``tensors``, written by the Rust writer from
+its one table, ``sim/src/dataset/schema.rs``); a mismatch names the shard, the tensor, the
+expected and the actual value.
 
 Deviations. A sample stores its map around the **true** pose (``lm_*``, true vehicle frame,
 with a margin that holds every perturbed BEV box). An item pairs the sample with a deviation
-``delta_init = (dx, dy, dyaw)``, composed as ``runtime/sim/README.md`` ("The training
+``delta_init = (dx, dy, dyaw)``, composed as ``sim/README.md`` ("The training
 perturbation") says::
 
     world_from_init = world_from_true * delta_init
@@ -53,11 +55,15 @@ import numpy as np
 from numpy.typing import NDArray
 from safetensors import safe_open
 
-INDEX_FORMAT_VERSION = 2
+from .map_encode import ATTRS, MAX_ELEMENTS, MAX_VECTORS
+
+INDEX_FORMAT_VERSION = 3
 SHARD_FORMAT_VERSION = 2
-MAP_ELEMENTS = 32
-MAP_VECTORS = 128
-MAP_ATTRS = 8
+# The model's map tensor (defined in map_encode, the encoder's mirror; the manifest records it
+# as ``map_tensor``): a dataset whose stored ``map`` differs is refused.
+MAP_ELEMENTS = MAX_ELEMENTS
+MAP_VECTORS = MAX_VECTORS
+MAP_ATTRS = ATTRS
 # Tags that keep the fresh and fixed deviation streams apart from each other and from
 # PairSampler's own generator.
 FRESH_TAG = 0xF2E5
@@ -70,16 +76,13 @@ Mode = Literal["fresh", "fixed", "stored"]
 
 _DTYPES = {"U8": np.uint8, "F32": np.float32, "F64": np.float64, "I64": np.int64}
 
-#: Tensors of K stored reference perturbations (present only when K >= 1): name -> dtype and
-#: per-sample shape.
-STORED: dict[str, tuple[Any, tuple[int, ...]]] = {
-    "map": (np.float32, (MAP_ELEMENTS, MAP_VECTORS, MAP_ATTRS)),
-    "element_mask": (np.float32, (MAP_ELEMENTS,)),
-    "vector_mask": (np.float32, (MAP_ELEMENTS, MAP_VECTORS)),
-    "target": (np.float32, (3,)),
-    "init_pose": (np.float64, (3,)),
-    "has_cue": (np.uint8, ()),
-}
+#: The tensors of the K stored reference perturbations (present only when K >= 1), by name;
+#: their dtypes and shapes come from ``index.json`` ``tensors`` (``stored: true``).
+STORED: tuple[str, ...] = ("map", "element_mask", "vector_mask", "target", "init_pose", "has_cue")
+
+#: A shard tensor's shape as ``index.json`` gives it: a length, ``"samples"`` (the shard's
+#: sample count) or ``"ragged"`` (a sum over its samples, addressed by an offsets tensor).
+Dim = int | Literal["samples", "ragged"]
 
 
 class DatasetError(ValueError):
@@ -96,6 +99,16 @@ class Layout:
     perturbations: int
     bev_h: int
     bev_w: int
+
+
+@dataclass(frozen=True)
+class TensorRow:
+    """One row of ``index.json`` ``tensors``."""
+
+    name: str
+    dtype: Any
+    shape: tuple[Dim, ...]
+    stored: bool
 
 
 @dataclass(frozen=True)
@@ -125,29 +138,44 @@ class Encoded(Protocol):
 Encoder = Callable[[NDArray[np.int64], NDArray[np.int64], NDArray[np.float32], tuple[float, float, float]], Encoded]
 
 
-def expected_tensors(n: int, lay: Layout, image_tensor: str) -> dict[str, tuple[Any, tuple[int | None, ...]]]:
-    """The tensors of a shard of ``n`` samples: name -> (numpy dtype, shape); ``None`` is a
-    ragged length (the sum over the shard's samples)."""
-    c, k = lay.n_cams, lay.perturbations
-    spec: dict[str, tuple[Any, tuple[int | None, ...]]] = {
-        image_tensor: (np.uint8, (None,)),
-        "image_offsets": (np.int64, (n, c, 2)),
-        "lm_elements": (np.int64, (None, 6)),
-        "lm_runs": (np.int64, (None, 4)),
-        "lm_points": (np.float32, (None, 2)),
-        "lm_offsets": (np.int64, (n, 3)),
-        "true_pose": (np.float64, (n, 3)),
-        "has_cue_true": (np.uint8, (n,)),
-        "bev_truth": (np.uint8, (n, lay.bev_h, lay.bev_w)),
-        "vehicle_from_camera": (np.float64, (n, c, 7)),
-        "intrinsics": (np.float64, (n, c, 4)),
-        "sample_index": (np.int64, (n,)),
-        "lanelet_id": (np.int64, (n,)),
-    }
-    if k > 0:
-        for name, (dtype, shape) in STORED.items():
-            spec[name] = (dtype, (n, k, *shape))
-    return spec
+def parse_tensor_table(path: Path, raw: Any, lay: Layout) -> dict[str, TensorRow]:
+    """``index.json`` ``tensors``, checked: known dtypes, shapes of lengths and symbols, the
+    stored tensors exactly :data:`STORED` when K >= 1 (none when K = 0), and a stored ``map``
+    of the model's size."""
+    if not isinstance(raw, list) or not raw:
+        raise DatasetError(f"{path}: tensors is missing or empty (written by bevloc-host dataset, index format 3)")
+    table: dict[str, TensorRow] = {}
+    for j, row in enumerate(raw):
+        where = f"{path}: tensors[{j}]"
+        try:
+            name, dtype, shape, stored = str(row["name"]), row["dtype"], row["shape"], bool(row["stored"])
+        except (KeyError, TypeError) as e:
+            raise DatasetError(f"{where}: malformed ({type(e).__name__}: {e})") from None
+        if dtype not in _DTYPES:
+            raise DatasetError(f"{where} ({name}): dtype {dtype!r}, expected one of {sorted(_DTYPES)}")
+        if not isinstance(shape, list) or not all(
+                d in ("samples", "ragged") or (isinstance(d, int) and not isinstance(d, bool) and d >= 0)
+                for d in shape):
+            raise DatasetError(f"{where} ({name}): shape {shape!r} is not a list of lengths, 'samples' and 'ragged'")
+        if name in table:
+            raise DatasetError(f"{where}: tensor {name} listed twice")
+        table[name] = TensorRow(name, _DTYPES[dtype], tuple(shape), stored)
+    stored_names = {r.name for r in table.values() if r.stored}
+    want = set(STORED) if lay.perturbations > 0 else set()
+    if stored_names != want:
+        raise DatasetError(f"{path}: tensors marks {sorted(stored_names)} stored, expected {sorted(want)} "
+                           f"for K = {lay.perturbations}")
+    if "map" in table and table["map"].shape[2:] != (MAP_ELEMENTS, MAP_VECTORS, MAP_ATTRS):
+        raise DatasetError(f"{path}: tensors: map is {table['map'].shape[2:]} per pair, the model's map tensor is "
+                           f"{(MAP_ELEMENTS, MAP_VECTORS, MAP_ATTRS)}")
+    return table
+
+
+def expected_tensors(n: int, table: dict[str, TensorRow]) -> dict[str, tuple[Any, tuple[int | None, ...]]]:
+    """The tensors of a shard of ``n`` samples from the index's table: name -> (numpy dtype,
+    shape); ``None`` is a ragged length (the sum over the shard's samples)."""
+    return {r.name: (r.dtype, tuple(n if d == "samples" else None if d == "ragged" else int(d) for d in r.shape))
+            for r in table.values()}
 
 
 def image_tensor_name(meta: dict[str, Any]) -> str:
@@ -158,12 +186,13 @@ def image_tensor_name(meta: dict[str, Any]) -> str:
 
 
 def read_index(root: Path) -> tuple[dict[str, Any], Layout, list[ShardEntry]]:
-    """Reads and checks ``index.json``."""
+    """Reads and checks ``index.json``; its checked tensor table is ``index["tensor_table"]``
+    (name -> :class:`TensorRow`)."""
     path = root / "index.json"
     try:
         index = json.loads(path.read_text())
     except FileNotFoundError:
-        raise DatasetError(f"{path}: not found (is {root} a bevloc dataset folder?)") from None
+        raise DatasetError(f"{path}: not found (is {root} a bevloc-host dataset folder?)") from None
     except (OSError, json.JSONDecodeError) as e:
         raise DatasetError(f"{path}: unreadable ({e})") from None
     if index.get("format") != "bevloc-dataset":
@@ -171,7 +200,7 @@ def read_index(root: Path) -> tuple[dict[str, Any], Layout, list[ShardEntry]]:
     versions = (index.get("format_version"), index.get("shard_format_version"))
     if versions != (INDEX_FORMAT_VERSION, SHARD_FORMAT_VERSION):
         raise DatasetError(f"{path}: unsupported format version {versions[0]}/{versions[1]}, expected "
-                           f"{INDEX_FORMAT_VERSION}/{SHARD_FORMAT_VERSION} (rewrite it with this bevloc dataset)")
+                           f"{INDEX_FORMAT_VERSION}/{SHARD_FORMAT_VERSION} (rewrite it with this bevloc-host dataset)")
     try:
         lay = Layout(**{k: int(v) for k, v in index["meta"]["layout"].items()})
         shards = [ShardEntry(s["file"], int(s["first_sample"]), int(s["samples"]), int(s["bytes"]))
@@ -180,6 +209,10 @@ def read_index(root: Path) -> tuple[dict[str, Any], Layout, list[ShardEntry]]:
         index["meta"]["perturbation"]["longitudinal_m"]
     except (KeyError, TypeError) as e:
         raise DatasetError(f"{path}: malformed index ({type(e).__name__}: {e})") from None
+    index["tensor_table"] = parse_tensor_table(path, index.get("tensors"), lay)
+    image_tensor = image_tensor_name(index["meta"])
+    if image_tensor not in index["tensor_table"]:
+        raise DatasetError(f"{path}: tensors has no {image_tensor} (meta.images.codec)")
     if sum(s.samples for s in shards) != index.get("count"):
         raise DatasetError(f"{path}: shard sample counts do not add up to count {index.get('count')}")
     starts = [s.first_sample for s in shards]
@@ -373,7 +406,7 @@ class DatasetReader:
         except Exception as e:  # safetensors raises its own error types for bad headers
             raise DatasetError(f"{path}: unreadable shard ({type(e).__name__}: {e})") from None
         keys = set(h.keys())
-        spec = expected_tensors(entry.samples, self.layout, self.image_tensor)
+        spec = expected_tensors(entry.samples, self.index["tensor_table"])
         lengths: dict[str, int] = {}
         for name, (dtype, shape) in spec.items():
             if name not in keys:

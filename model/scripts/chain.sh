@@ -33,8 +33,8 @@ done
 py="${PY:-python3}"
 [ -z "${PY:-}" ] && [ -x .venv/bin/python ] && py=.venv/bin/python
 
-cargo build --release -p bevloc-board
-B=target/release/bevloc
+cargo build --release -p bevloc-tools
+B=target/release/bevloc-host
 T=runtime/map/maps/tokyo_tier4/lanelet2_map.osm
 [ -f "$data/towns-val/index.json" ] || $B dataset --towns val --places 100 --count 2000 --seed 200 --perturbations 1 --out "$data/towns-val" --threads 2
 [ -f "$data/tokyo-test/index.json" ] || $B dataset --map $T --split all --count 1000 --seed 300 --perturbations 1 --out "$data/tokyo-test" --threads 2

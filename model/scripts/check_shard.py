@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Check a bevloc dataset folder (format 2): shapes, dtypes, offsets, images, margin maps,
+"""Check a bevloc-host dataset folder (format 2): shapes, dtypes, offsets, images, margin maps,
 pose consistency and, where K >= 1 reference perturbations are stored, the end-to-end golden:
 the Python re-frame + encoder (``bevloc_model.map_encode.reframe_and_encode``) on the stored
 margin map must give the map tensors the Rust encoder stored.
@@ -33,10 +33,13 @@ from bevloc_model.shard_reader import (  # noqa: E402
     INDEX_FORMAT_VERSION,
     SHARD_FORMAT_VERSION,
     DatasetError,
+    Layout,
+    TensorRow,
     check_offsets,
     decode_image,
     expected_tensors,
     image_tensor_name,
+    parse_tensor_table,
 )
 
 # Attributes of a map vector (bevloc_map::encode): x/y of start and end normalised to [-1, 1]
@@ -133,7 +136,8 @@ def golden(name: str, t: dict[str, NDArray[Any]], i: int, k: int, margin_map: tu
     return diff
 
 
-def check_shard(path: Path, entry: dict[str, Any], index: dict[str, Any], encoder: Any) -> dict[str, Any]:
+def check_shard(path: Path, entry: dict[str, Any], index: dict[str, Any], tensor_table: dict[str, TensorRow],
+                encoder: Any) -> dict[str, Any]:
     """Checks one shard; returns counts for the summary."""
     name = path.name
     meta = index["meta"]
@@ -147,10 +151,8 @@ def check_shard(path: Path, entry: dict[str, Any], index: dict[str, Any], encode
     expect(digest == entry["sha256"], name, f"sha256 {digest} differs from the index")
     t = load_file(str(path))
 
-    from bevloc_model.shard_reader import Layout
-
     image_tensor = image_tensor_name(meta)
-    spec = expected_tensors(n, Layout(**lay), image_tensor)
+    spec = expected_tensors(n, tensor_table)
     for key, (dtype, shape) in spec.items():
         expect(key in t, name, f"tensor {key} missing")
         expect(t[key].dtype == dtype, f"{name}:{key}", f"dtype {t[key].dtype}, expected {np.dtype(dtype)}")
@@ -265,11 +267,15 @@ def main(argv: list[str]) -> int:
 
         encoder = reframe_and_encode
     try:
-        expect(index.get("format") == "bevloc-dataset", str(index_path), "not a bevloc dataset index")
+        expect(index.get("format") == "bevloc-dataset", str(index_path), "not a bevloc-host dataset index")
         expect(index.get("format_version") == INDEX_FORMAT_VERSION
                and index.get("shard_format_version") == SHARD_FORMAT_VERSION, str(index_path),
                f"unsupported format version {index.get('format_version')}/{index.get('shard_format_version')}, "
                f"expected {INDEX_FORMAT_VERSION}/{SHARD_FORMAT_VERSION}")
+        try:
+            tensor_table = parse_tensor_table(index_path, index.get("tensors"), Layout(**index["meta"]["layout"]))
+        except DatasetError as e:
+            raise CheckError(str(e)) from None
         shards = index["shards"]
         expect(sum(s["samples"] for s in shards) == index["count"], str(index_path), "shard counts do not add up")
         k = index["meta"]["layout"]["perturbations"]
@@ -282,7 +288,7 @@ def main(argv: list[str]) -> int:
         for entry in todo:
             path = args.dataset / entry["file"]
             expect(path.is_file(), str(path), "shard file missing (index.json lists it)")
-            r = check_shard(path, entry, index, encoder)
+            r = check_shard(path, entry, index, tensor_table, encoder)
             for key in ("samples", "cue_pairs", "cue_samples", "elements", "golden_pairs", "decode_s",
                         "margin_elements"):
                 total[key] += r[key]

@@ -6,8 +6,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 DATA="${1:-data}"
-cargo build --release -p bevloc-board
-B=target/release/bevloc
+cargo build --release -p bevloc-tools
+B=target/release/bevloc-host
 K=runtime/map/maps/karlsruhe_fzi/mapping_example.osm
 T=runtime/map/maps/tokyo_tier4/lanelet2_map.osm
 # Validation (checkpoint selection): 100 held-out towns (seeds 2^40..), one stored deviation

@@ -1,5 +1,5 @@
 """Synthetic dataset folders in the shard format (``docs/formats/shard.md``,
-version 2), numpy + safetensors + Pillow only, for the tests (torch-free).
+index format 3, shard format 2), numpy + safetensors + Pillow only, for the tests (torch-free).
 
 Images are random, the margin map holds a few random polylines and a pole inside the margin
 box, stored perturbations (K >= 1) hold random map tensors with masks, targets within the
@@ -65,6 +65,24 @@ def margin_map(g: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return (np.array(elements, np.int64), np.array(runs, np.int64), np.array(points, np.float32))
 
 
+RAGGED = ("lm_elements", "lm_runs", "lm_points")
+STORED = ("map", "element_mask", "vector_mask", "target", "init_pose", "has_cue")
+DTYPE_NAMES = {np.dtype(np.uint8): "U8", np.dtype(np.int64): "I64", np.dtype(np.float32): "F32",
+               np.dtype(np.float64): "F64"}
+
+
+def tensor_table(t: dict[str, np.ndarray], codec: str) -> list[dict[str, Any]]:
+    """``index.json`` ``tensors`` for the tensors of a first (unbroken) shard, as the Rust
+    writer lists them: a ragged first axis for the image blob and ``lm_*`` rows, else the
+    samples."""
+    rows = []
+    for name, a in t.items():
+        first = "ragged" if name in RAGGED or name == f"images_{codec}" else "samples"
+        rows.append({"name": name, "dtype": DTYPE_NAMES[a.dtype], "shape": [first, *a.shape[1:]],
+                     "stored": name in STORED})
+    return rows
+
+
 def make_dataset(root: Path, n: int = 8, k: int = 2, shard_size: int = 4, seed: int = 0,
                  h: int = 128, w: int = 320, codec: str = "png", mirror_allowed: bool = False,
                  mutate: Callable[[int, dict[str, np.ndarray]], None] | None = None) -> Path:
@@ -128,6 +146,8 @@ def make_dataset(root: Path, n: int = 8, k: int = 2, shard_size: int = 4, seed: 
             t.update({"map": mp, "element_mask": em, "vector_mask": vm, "target": target,
                       "init_pose": g.normal(0, 100, (m, k, 3)),
                       "has_cue": g.integers(0, 2, (m, k), dtype=np.uint8)})
+        if s == 0:
+            table = tensor_table(t, codec)
         if mutate is not None:
             mutate(s, t)
         name = f"shard-{s:05d}.safetensors"
@@ -138,7 +158,7 @@ def make_dataset(root: Path, n: int = 8, k: int = 2, shard_size: int = 4, seed: 
     pairs = [["CAM_FRONT_LEFT", "CAM_FRONT_RIGHT"], ["CAM_FRONT", "CAM_FRONT"],
              ["CAM_BACK_LEFT", "CAM_BACK_RIGHT"], ["CAM_BACK", "CAM_BACK"]]
     index: dict[str, Any] = {
-        "format": "bevloc-dataset", "format_version": 2, "shard_format_version": 2,
+        "format": "bevloc-dataset", "format_version": 3, "shard_format_version": 2,
         "meta": {"seed": seed, "split": "all", "rig": {"name": "nuscenes_like", "sha256": "0" * 64},
                  "map": {"name": "synthetic"}, "cameras": [{"name": name} for name in CAMERAS],
                  "bev_truth_classes": ["offroad"] * 7, "perturbation": PERTURBATION,
@@ -148,7 +168,7 @@ def make_dataset(root: Path, n: int = 8, k: int = 2, shard_size: int = 4, seed: 
                  "mirror": {"allowed": mirror_allowed, "pairs": pairs,
                             "reason": "" if mirror_allowed else "synthetic: not allowed"},
                  "layout": {"n_cams": c, "image_h": h, "image_w": w, "perturbations": k, "bev_h": 120, "bev_w": 60}},
-        "count": n, "shard_size": shard_size, "shards": shards, "pairs": n * k, "cue_pairs": 0, "cue_fraction": 0.0,
+        "count": n, "shard_size": shard_size, "shards": shards, "tensors": table, "pairs": n * k, "cue_pairs": 0, "cue_fraction": 0.0,
     }
     (root / "index.json").write_text(json.dumps(index))
     return root

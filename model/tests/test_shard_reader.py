@@ -9,7 +9,7 @@ import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import pytest
@@ -217,6 +217,39 @@ def test_bad_tensors_and_index_are_named(tmp_path: Path) -> None:
     (root / "index.json").write_text(json.dumps(index))
     with pytest.raises(DatasetError, match="unsupported format version 1/2"):
         DatasetReader(root)
+
+
+def test_the_index_tensor_table_is_the_schema_the_shards_are_checked_against(tmp_path: Path) -> None:
+    root = make_dataset(tmp_path / "t", n=2, k=1)
+    index = json.loads((root / "index.json").read_text())
+    table = {r["name"]: r for r in index["tensors"]}
+    assert table["map"]["shape"] == ["samples", 1, 32, 128, 8] and table["map"]["stored"]
+    # A shard tensor that differs from the index's table is named with both shapes.
+    table["bev_truth"]["shape"] = ["samples", 60, 60]
+    (root / "index.json").write_text(json.dumps(index))
+    r = DatasetReader(root)
+    with pytest.raises(DatasetError, match=r"bev_truth: shape \(2, 120, 60\), expected \(2, 60, 60\)"):
+        r.item(0, 0)
+
+    def broken(edit: Callable[[dict[str, Any]], None], name: str) -> Path:
+        d = make_dataset(tmp_path / name, n=2, k=1)
+        ix = json.loads((d / "index.json").read_text())
+        edit(ix)
+        (d / "index.json").write_text(json.dumps(ix))
+        return d
+
+    with pytest.raises(DatasetError, match="tensors is missing"):
+        DatasetReader(broken(lambda ix: ix.pop("tensors"), "a"))
+    with pytest.raises(DatasetError, match=r"tensors\[0\] \(images_png\): dtype 'U9'"):
+        DatasetReader(broken(lambda ix: ix["tensors"][0].update(dtype="U9"), "b"))
+    # A map tensor of another size than the model's is refused at the index, not in training.
+    def other_map(ix: dict[str, Any]) -> None:
+        next(r for r in ix["tensors"] if r["name"] == "map")["shape"] = ["samples", 1, 16, 128, 8]
+
+    with pytest.raises(DatasetError, match="the model's map tensor is"):
+        DatasetReader(broken(other_map, "c"))
+    with pytest.raises(DatasetError, match="marks"):
+        DatasetReader(broken(lambda ix: [r.update(stored=False) for r in ix["tensors"]], "d"))
 
 
 def test_the_real_encoder_when_it_is_there(tmp_path: Path) -> None:

@@ -3,17 +3,19 @@
 //!
 //! - [`Localizer`]: the step (decode, crop and resize, trunk per camera on two lanes, map
 //!   query and encoding, head, SE(2) composition) and its [`PoseEstimate`].
-//! - [`SimSource`]: the simulator as a frame source with ground truth; replay and V4L2
-//!   sources are in `bevloc-capture`.
+//! - frame sources: replay and V4L2 in `bevloc-capture`; the simulated one is
+//!   `bevloc_sim::SimFrameSource`, which this crate does not link (the ECU build has no
+//!   simulator).
 //! - [`pose`]: SE(2) helpers (ISO 8855 vehicle frame, yaw counter-clockwise, radians).
 
 pub mod localizer;
 pub mod pose;
-pub mod sim_source;
 pub use bevloc_infer::worker;
 
 pub use bevloc_capture as capture;
 pub use bevloc_infer as infer;
 pub use localizer::{Localizer, LocalizerOptions, SetupError, StepError, bev_range, warp_spec};
-pub use pose::{Latency, PoseEstimate, Status, error_in_vehicle, from_xyyaw, refine, to_xyyaw};
-pub use sim_source::{SimError, SimOptions, SimPath, SimSource};
+pub use pose::{
+    CameraFault, CameraFaultAt, Latency, PoseEstimate, Status, error_in_vehicle, from_xyyaw,
+    refine, to_xyyaw,
+};

@@ -16,7 +16,7 @@ use bevloc_map::{BevRange, CompiledMap, HdMap, LocalMap, MapTensor, QueryError, 
 use bevloc_preprocess::Resizer;
 use nalgebra::Isometry2;
 
-use crate::pose::{Latency, PoseEstimate, Status, refine, to_xyyaw};
+use crate::pose::{CameraFault, CameraFaultAt, Latency, PoseEstimate, Status, refine, to_xyyaw};
 use bevloc_infer::Worker;
 
 /// How a localizer runs.
@@ -95,6 +95,9 @@ struct Lane {
     cams: Vec<(usize, Decoder, Resizer)>,
     /// Per rig camera: its features from the last step, if it gave a usable frame.
     features: [Option<TValue>; MAX_CAMS],
+    /// Per rig camera: why it gave no features in the last step (`None`: it gave some, or it
+    /// is not this lane's). Reported in the estimate, not only logged.
+    faults: [Option<CameraFault>; MAX_CAMS],
     preprocess_ms: f64,
     trunk_ms: f64,
 }
@@ -105,8 +108,10 @@ impl Lane {
         for (cam, dec, resizer) in &mut self.cams {
             let cam = *cam;
             self.features[cam] = None;
+            self.faults[cam] = None;
             let slot = &set.slots[cam];
             if !slot.present {
+                self.faults[cam] = Some(CameraFault::NoFrame);
                 continue;
             }
             let t0 = Instant::now();
@@ -114,6 +119,7 @@ impl Lane {
                 Ok(rgb) => rgb,
                 Err(e) => {
                     log::warn!("{e}: camera left out of this set");
+                    self.faults[cam] = Some(CameraFault::Decode);
                     continue;
                 }
             };
@@ -121,6 +127,7 @@ impl Lane {
                 Ok(i) => i,
                 Err(e) => {
                     log::error!("{e}");
+                    self.faults[cam] = Some(CameraFault::Inference);
                     continue;
                 }
             };
@@ -129,12 +136,16 @@ impl Lane {
                     "camera {}: {e}: camera left out of this set",
                     slot.spec.camera
                 );
+                self.faults[cam] = Some(CameraFault::Resize);
                 continue;
             }
             let t1 = Instant::now();
             match self.trunk.run() {
                 Ok(f) => self.features[cam] = Some(f),
-                Err(e) => log::warn!("camera {}: {e}", slot.spec.camera),
+                Err(e) => {
+                    log::warn!("camera {}: {e}", slot.spec.camera);
+                    self.faults[cam] = Some(CameraFault::Inference);
+                }
             }
             pre += (t1 - t0).as_secs_f64();
             trunk += t1.elapsed().as_secs_f64();
@@ -300,6 +311,7 @@ impl Localizer {
                 trunk: TrunkRunner::new(bundle)?,
                 cams: c0,
                 features: Default::default(),
+                faults: [None; MAX_CAMS],
                 preprocess_ms: 0.0,
                 trunk_ms: 0.0,
             },
@@ -307,6 +319,7 @@ impl Localizer {
                 trunk: TrunkRunner::new(bundle)?,
                 cams: c1,
                 features: Default::default(),
+                faults: [None; MAX_CAMS],
                 preprocess_ms: 0.0,
                 trunk_ms: 0.0,
             },
@@ -399,6 +412,7 @@ impl Localizer {
                 sigma: None,
                 status: Status::Unconstrained,
                 missing_cameras: heapless::Vec::new(),
+                camera_faults: heapless::Vec::new(),
                 map_elements,
                 latency,
             });
@@ -415,6 +429,7 @@ impl Localizer {
         latency.trunk_ms = l0.trunk_ms.max(l1.trunk_ms);
         let mut features: heapless::Vec<TValue, MAX_CAMS> = heapless::Vec::new();
         let mut missing: heapless::Vec<u8, MAX_CAMS> = heapless::Vec::new();
+        let mut faults: heapless::Vec<CameraFaultAt, MAX_CAMS> = heapless::Vec::new();
         for cam in 0..self.streams.len() {
             let f = l0.features[cam].as_ref().or(l1.features[cam].as_ref());
             let f = match f {
@@ -422,6 +437,14 @@ impl Localizer {
                 None => {
                     // Capacity MAX_CAMS >= the camera count, checked at setup.
                     let _ = missing.push(cam as u8);
+                    // Each camera belongs to one lane; the other lane's slot is `None`.
+                    let fault = l0.faults[cam]
+                        .or(l1.faults[cam])
+                        .unwrap_or(CameraFault::NoFrame);
+                    let _ = faults.push(CameraFaultAt {
+                        camera: cam as u8,
+                        fault,
+                    });
                     self.zero_feature.clone()
                 }
             };
@@ -454,6 +477,7 @@ impl Localizer {
             sigma,
             status,
             missing_cameras: missing,
+            camera_faults: faults,
             map_elements,
             latency,
         })

@@ -29,17 +29,8 @@ pub fn error_in_vehicle(estimate: &Isometry2<f64>, truth: &Isometry2<f64>) -> [f
     to_xyyaw(&e)
 }
 
-/// How far the estimate can be trusted.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Status {
-    /// Every camera delivered and enough map elements were in range.
-    Ok,
-    /// Refined, but with cameras missing, bad frames or an unsynchronized set.
-    Degraded,
-    /// Too few map elements in range: the initial pose is passed through, flagged.
-    Unconstrained,
-}
+/// How far the estimate can be trusted (defined in `bevloc-core`).
+pub use bevloc_core::{CameraFault, CameraFaultAt, Status};
 
 /// Where a step's time went, milliseconds.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -61,7 +52,7 @@ pub struct Latency {
 }
 
 /// Most cameras a step reports on.
-pub const MAX_CAMS: usize = bevloc_capture::MAX_CAMS;
+pub use bevloc_core::MAX_CAMS;
 
 /// The refined pose of one frame set.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -81,6 +72,8 @@ pub struct PoseEstimate {
     pub status: Status,
     /// Cameras (rig indices) that gave no usable frame.
     pub missing_cameras: heapless::Vec<u8, MAX_CAMS>,
+    /// Why each of `missing_cameras` gave none, in the same order.
+    pub camera_faults: heapless::Vec<CameraFaultAt, MAX_CAMS>,
     /// Map elements in range of the initial pose.
     pub map_elements: u32,
     pub latency: Latency,

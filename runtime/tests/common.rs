@@ -8,8 +8,9 @@ use bevloc_calib::Rig;
 use bevloc_capture::{FrameSet, FrameSource};
 use bevloc_infer::Bundle;
 use bevloc_map::HdMap;
-use bevloc_runtime::{Localizer, LocalizerOptions, SimOptions, SimPath, SimSource};
+use bevloc_runtime::{Localizer, LocalizerOptions};
 use bevloc_sim::Perturbation;
+use bevloc_sim::{SimFrameOptions, SimFrameSource, SimPath};
 
 pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -19,7 +20,7 @@ pub fn bundle(variant: &str) -> Bundle {
     Bundle::open(&root().join("model/artifacts/edge").join(variant)).unwrap()
 }
 
-/// The Tokyo map's simulated world: what [`SimSource`] renders, so the localizer's map too.
+/// The Tokyo map's simulated world: what [`SimFrameSource`] renders, so the localizer's map too.
 pub fn map() -> HdMap {
     bevloc_sim::sim_world(
         &bevloc_map::load_map(
@@ -35,11 +36,11 @@ pub fn rig() -> Rig {
 }
 
 /// `n` simulated sets (seed 3) with their initial and true poses.
-pub fn sets(map: &HdMap, rig: &Rig, n: usize) -> (SimSource, Vec<FrameSet>) {
-    let mut src = SimSource::new(
+pub fn sets(map: &HdMap, rig: &Rig, n: usize) -> (SimFrameSource, Vec<FrameSet>) {
+    let mut src = SimFrameSource::new(
         map,
         rig,
-        SimOptions {
+        SimFrameOptions {
             seed: 3,
             path: SimPath::Random { frames: n },
             perturbation: Perturbation::PAPER,
@@ -56,7 +57,13 @@ pub fn sets(map: &HdMap, rig: &Rig, n: usize) -> (SimSource, Vec<FrameSet>) {
     (src, out)
 }
 
-pub fn localizer(b: &Bundle, rig: &Rig, map: &HdMap, src: &SimSource, threads: usize) -> Localizer {
+pub fn localizer(
+    b: &Bundle,
+    rig: &Rig,
+    map: &HdMap,
+    src: &SimFrameSource,
+    threads: usize,
+) -> Localizer {
     Localizer::new(
         b,
         rig,

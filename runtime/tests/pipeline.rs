@@ -3,7 +3,10 @@
 mod common;
 
 use bevloc_capture::{FrameSet, FrameSource, PixelFormat, StreamSpec};
-use bevloc_runtime::{Localizer, LocalizerOptions, SetupError, Status, StepError, from_xyyaw};
+use bevloc_runtime::{
+    CameraFault, CameraFaultAt, Localizer, LocalizerOptions, SetupError, Status, StepError,
+    from_xyyaw,
+};
 use common::*;
 
 #[test]
@@ -68,6 +71,13 @@ fn a_missing_camera_degrades_and_no_camera_is_an_error() {
     let est = loc.step(&sets[0], &init).unwrap();
     assert_eq!(est.status, Status::Degraded);
     assert_eq!(est.missing_cameras.as_slice(), &[4]);
+    assert_eq!(
+        est.camera_faults.as_slice(),
+        &[CameraFaultAt {
+            camera: 4,
+            fault: CameraFault::NoFrame
+        }]
+    );
     for s in sets[0].slots.iter_mut() {
         s.mark_missing();
     }

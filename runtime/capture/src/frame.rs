@@ -3,8 +3,8 @@
 use crate::error::CaptureError;
 use crate::format::PixelFormat;
 
-/// Most cameras in a set (the rig and model limit).
-pub const MAX_CAMS: usize = 8;
+/// Most cameras in a set (the rig and model limit; defined in `bevloc-core`).
+pub use bevloc_core::MAX_CAMS;
 
 /// What one camera delivers: its name, size and format.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]

@@ -36,8 +36,9 @@ pub const HEAD_OUTPUT: &str = "delta";
 /// declares either `[delta]` or `[delta, sigma]`.
 pub const HEAD_SIGMA_OUTPUT: &str = "sigma";
 
-/// Most cameras a bundle may declare (the engine keeps per-camera state in fixed arrays).
-pub const MAX_CAMS: usize = 8;
+/// Most cameras a bundle may declare (the engine keeps per-camera state in fixed arrays;
+/// defined in `bevloc-core`).
+pub use bevloc_core::MAX_CAMS;
 
 /// The name of camera `k`'s feature input of the head.
 pub fn feature_input(k: usize) -> String {
@@ -260,6 +261,26 @@ fn check_manifest(m: &Manifest, path: &Path) -> Result<(), BundleError> {
                 m.n_cams
             ),
         ));
+    }
+    if let Some(t) = &m.map_tensor {
+        let names = bevloc_core::limits::MAP_ATTRIBUTE_NAMES;
+        if t.input != "map"
+            || t.shape != bevloc_core::limits::MAP_TENSOR_SHAPE
+            || t.attributes != names
+        {
+            return Err(field_err(
+                path,
+                "map_tensor",
+                format!(
+                    "this runtime's encoder writes input \"map\" of {:?} with attributes {names:?}, \
+                     the bundle expects input {:?} of {:?} with {:?}",
+                    bevloc_core::limits::MAP_TENSOR_SHAPE,
+                    t.input,
+                    t.shape,
+                    t.attributes
+                ),
+            ));
+        }
     }
     if m.normalization.layout != "u8_nhwc" {
         return Err(field_err(

@@ -141,6 +141,17 @@ pub struct Output {
     pub shape: Vec<usize>,
 }
 
+/// `map_tensor`: the map input's layout, checked against `bevloc-core` at load.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct MapTensorLayout {
+    /// The head input it feeds (`map`).
+    pub input: String,
+    /// `[elements, vectors, attributes]` per frame.
+    pub shape: Vec<usize>,
+    /// The attributes of one vector, by index.
+    pub attributes: Vec<String>,
+}
+
 /// The manifest fields the runtime uses.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct Manifest {
@@ -156,6 +167,10 @@ pub struct Manifest {
     pub bev_grid: BevGrid,
     pub warp: Warp,
     pub output: Output,
+    /// The head's map input as the encoder must write it; bundles exported before it was
+    /// recorded lack it (their head's input shapes are still checked).
+    #[serde(default)]
+    pub map_tensor: Option<MapTensorLayout>,
     pub rig: RigRef,
     /// Where the runtime cuts the head into its two branches and the decoder.
     pub head_split: HeadSplit,

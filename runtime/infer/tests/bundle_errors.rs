@@ -204,3 +204,29 @@ fn a_changed_golden_sample_is_named_with_its_hash_field() {
         "{msg}"
     );
 }
+
+#[test]
+fn a_map_tensor_layout_the_encoder_does_not_write_is_refused() {
+    // The shipped manifest records the layout this runtime writes.
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(shipped().join("manifest.json")).unwrap())
+            .unwrap();
+    assert_eq!(v["map_tensor"]["shape"], serde_json::json!([32, 128, 8]));
+    for edit in [
+        serde_json::json!({"shape": [16, 128, 8]}),
+        serde_json::json!({"attributes": ["y_start", "x_start", "x_end", "y_end", "shape", "class", "start_is_real", "end_is_real"]}),
+    ] {
+        let dir = copy();
+        edit_manifest(dir.path(), |v| {
+            for (k, val) in edit.as_object().unwrap() {
+                v["map_tensor"][k] = val.clone();
+            }
+        });
+        let err = Bundle::open(dir.path()).unwrap_err();
+        assert!(
+            matches!(err, BundleError::ManifestField { ref field, .. } if field == "map_tensor"),
+            "{err}"
+        );
+        assert!(err.to_string().contains("manifest.json"), "{err}");
+    }
+}

@@ -29,7 +29,7 @@ impl ElementClass {
         ElementClass::Pole,
     ];
 
-    /// The key used in JSON reports (`bevloc map`).
+    /// The key used in JSON reports (`bevloc-host map`).
     pub fn key(self) -> &'static str {
         match self {
             ElementClass::Boundary => "boundary",

@@ -49,12 +49,12 @@ use heapless::Vec as HVec;
 use crate::element::{ElementClass, Shape};
 use crate::query::{BevRange, LocalMap, MAX_QUERY_ELEMENTS};
 
-/// Elements (polylines) in the tensor, as in the paper.
-pub const MAX_ELEMENTS: usize = 32;
-/// Vectors per element, as in the paper.
-pub const MAX_VECTORS: usize = 128;
-/// Attributes per vector (see the module docs).
-pub const ATTRS: usize = 8;
+/// Elements (polylines) in the tensor, as in the paper (defined in `bevloc-core`).
+pub const MAX_ELEMENTS: usize = bevloc_core::MAP_ELEMENTS;
+/// Vectors per element, as in the paper (defined in `bevloc-core`).
+pub const MAX_VECTORS: usize = bevloc_core::MAP_VECTORS;
+/// Attributes per vector (see the module docs; defined in `bevloc-core`).
+pub const ATTRS: usize = bevloc_core::MAP_ATTRS;
 
 /// Longest vector after resampling, in metres.
 pub const MAX_VECTOR_LENGTH_M: f32 = 1.0;

@@ -1,4 +1,4 @@
-//! A summary of a loaded map, for `bevloc map` and the README.
+//! A summary of a loaded map, for `bevloc-host map` and the README.
 
 use std::collections::BTreeMap;
 
@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::element::{DashPhase, ElementClass, HdMap, LaneletKind, MapOrigin};
 
-/// Counts and sizes of a loaded map. Serialises to the JSON that `bevloc map` prints.
+/// Counts and sizes of a loaded map. Serialises to the JSON that `bevloc-host map` prints.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MapStats {
     pub name: String,

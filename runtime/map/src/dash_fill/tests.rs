@@ -104,7 +104,7 @@ fn phase_is_deterministic_per_id_and_is_the_renderers_old_rule() {
         let ph = pat.phase_m(id);
         assert_eq!(ph, pat.phase_m(id));
         assert!((0.0..9.0).contains(&ph), "{id}: {ph}");
-        // What `runtime/sim/src/scene/build.rs` computed before the rule moved here.
+        // What `sim/src/scene/build.rs` computed before the rule moved here.
         let old = (hash64(id as u64) % 9000) as f32 / 1000.0;
         assert!((ph - old as f64).abs() < 1e-6, "{id}: {ph} vs {old}");
     }

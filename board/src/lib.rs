@@ -1,0 +1,17 @@
+//! The ECU side of bevloc as a library: the board profile, the firmware-style loop
+//! ([`run_loop`]) with its pose input and record output, and the per-operator profile of a
+//! bundle. The `bevloc` binary (`main.rs`) is this library plus a command line; the host tool
+//! (`tools/`, `bevloc-host`) links it too and adds the simulated camera source through
+//! [`run_loop::SimSource`], so the ECU binary links no simulator.
+
+pub mod affinity;
+pub mod args;
+pub mod exit;
+pub mod inputs;
+pub mod machine;
+pub mod pose_in;
+pub mod pose_out;
+pub mod profile;
+pub mod profile_bundle;
+pub mod run_loop;
+pub mod session;

@@ -1,0 +1,242 @@
+//! `bevloc run --config PROFILE`: the firmware-style loop. Start-up opens and allocates
+//! everything (profile, map, rig, model, cameras, sockets, buffers) and pins the process;
+//! the loop then takes one frame set at the camera rate, its initial pose, steps the
+//! localizer and sends one record per set, faults included. SIGTERM and SIGINT stop it
+//! cleanly between sets, with the sink flushed and the last pose logged.
+
+use std::borrow::Cow;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use bevloc_calib::Rig;
+use bevloc_capture::{
+    FrameSet, FrameSource, ReplaySource, StreamSpec, V4l2Camera, V4l2Options, V4l2Source,
+};
+use bevloc_map::HdMap;
+use bevloc_runtime::from_xyyaw;
+
+use crate::args::RunArgs;
+use crate::inputs::{BadInput, load_map, load_rig};
+use crate::pose_in::{Initial, InitialPoses};
+use crate::pose_out::{Outcome, Sink, fault_record, pose_record};
+use crate::profile::{Profile, SourceProfile, load_profile};
+use crate::session::{localizer, open_bundle};
+
+/// The simulated camera source, which the ECU binary does not link: the host tool passes one
+/// to [`run`] for profiles with `source.kind = "sim"`.
+pub trait SimSource {
+    /// The map a localizer fed from the simulator must be given (the simulated world of the
+    /// profile's map: it holds the dashes the cameras see).
+    fn world(&self, map: HdMap) -> HdMap;
+    /// A route of `frames` sets, 1 m apart, seeded, stamped at `rate_hz` (0: 10 Hz stamps).
+    fn open(
+        &self,
+        map: &HdMap,
+        rig: &Rig,
+        frames: usize,
+        seed: u64,
+        rate_hz: f64,
+    ) -> anyhow::Result<Box<dyn FrameSource>>;
+}
+
+/// Runs the loop of the profile in `args`; `sim` serves a simulated source (`None` in the ECU
+/// binary, where such a profile is bad input that says where to run it).
+pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
+    let p = load_profile(&args.config)?;
+    if matches!(p.source, SourceProfile::Sim { .. }) && sim.is_none() {
+        return Err(BadInput(format!(
+            "{}: source.kind = \"sim\": this binary has no simulator (the ECU build does not \
+             link it); run the profile with the host tool (`bevloc-host run --config ...`), or \
+             record it as a replay folder (`bevloc-host record`) and use source.kind = \"replay\"",
+            args.config.display()
+        ))
+        .into());
+    }
+    if args.check {
+        println!("{}: ok", args.config.display());
+        return Ok(());
+    }
+    // Pinned before any thread starts: the lane worker inherits the mask.
+    crate::affinity::pin(&p.cpus)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, Arc::clone(&stop)).context("cannot handle signals")?;
+    }
+    // A simulated source renders the simulated world: the localizer gets that map too.
+    let map = match (&p.source, sim) {
+        (SourceProfile::Sim { .. }, Some(sim)) => sim.world(load_map(&p.map)?),
+        _ => load_map(&p.map)?,
+    };
+    let (rig, _) = load_rig(Some(&p.rig))?;
+    let bundle = open_bundle(&p.model)?;
+    let mut source = open_source(&p, &map, &rig, sim)?;
+    let mut loc = localizer(&bundle, &rig, &map, source.streams(), p.threads)?;
+    drop(bundle); // the plans are in the localizer; the bundle's graphs are not needed
+    let mut poses = InitialPoses::open(&p.initial_pose)?;
+    let mut sink = Sink::open(&p.output.sink)?;
+    let mut set = FrameSet::new(source.streams())?;
+    let period = match p.source {
+        SourceProfile::Sim { rate_hz, .. } if rate_hz > 0.0 => {
+            Some(Duration::from_secs_f64(1.0 / rate_hz))
+        }
+        _ => None, // a camera source is paced by its cameras, a replay runs flat out
+    };
+    log::info!(
+        "running: {} cameras, model {}, {} thread(s)",
+        source.streams().len(),
+        loc.variant(),
+        p.threads
+    );
+    let mut cov = [0.0; 36];
+    let mut last: Option<[f64; 3]> = None;
+    let mut counts = Counts::default();
+    let mut next_at = Instant::now();
+    let mut i = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        if let Some(period) = period {
+            pace(&mut next_at, period, &mut counts.overruns);
+        }
+        // A set that is not localized still gets its record: (outcome, age, why).
+        let fault: Option<(Outcome, Option<f64>, Cow<'static, str>)> =
+            match source.next_set(&mut set) {
+                Ok(false) => break,
+                Err(e) => {
+                    // Reported, not dropped silently; the loop goes on with the next set.
+                    let text = e.to_string();
+                    log::error!("set {i}: {text}");
+                    Some((Outcome::Error, None, text.into()))
+                }
+                Ok(true) => match poses.for_set(&set) {
+                    Initial::Pose(initial) => match loc.step(&set, &from_xyyaw(initial)) {
+                        Ok(est) => {
+                            sink.send(&pose_record(&p.output, i, initial, &est, &mut cov))?;
+                            last = Some([est.x, est.y, est.yaw]);
+                            counts.poses += 1;
+                            None
+                        }
+                        Err(e) => {
+                            let text = e.to_string();
+                            log::error!("set {i}: {text}");
+                            Some((Outcome::Error, None, text.into()))
+                        }
+                    },
+                    Initial::Stale { age_ms } => {
+                        log::warn!("set {i}: initial pose is {age_ms:.0} ms old: not localized");
+                        let why = "initial pose older than initial_pose.max_age_ms";
+                        Some((Outcome::StaleInitial, Some(age_ms), why.into()))
+                    }
+                    Initial::Missing => Some((
+                        Outcome::NoInitial,
+                        None,
+                        "no initial pose for this set".into(),
+                    )),
+                },
+            };
+        if let Some((outcome, age_ms, why)) = fault {
+            sink.send(&fault_record(
+                &p.output,
+                i,
+                set.stamp_ns,
+                outcome,
+                age_ms,
+                &why,
+            ))?;
+            counts.faults += 1;
+        }
+        i += 1;
+    }
+    sink.flush().context("cannot flush the output")?;
+    let why = if stop.load(Ordering::Relaxed) {
+        "stopped by signal"
+    } else {
+        "source ended"
+    };
+    match last {
+        Some([x, y, yaw]) => log::info!(
+            "{why} after {i} sets ({} poses, {} faults, {} late, {} unsent); last pose x {x:.3} m, y {y:.3} m, yaw {:.3} deg",
+            counts.poses,
+            counts.faults,
+            counts.overruns,
+            sink.failed,
+            yaw.to_degrees()
+        ),
+        None => log::info!("{why} after {i} sets; no pose"),
+    }
+    Ok(())
+}
+
+#[derive(Default)]
+struct Counts {
+    poses: u64,
+    faults: u64,
+    /// Sets that started later than their period allowed (the step is slower than the rate).
+    overruns: u64,
+}
+
+/// Sleeps until the next period boundary; a late set starts at once and re-bases the clock
+/// (no burst of catch-up sets).
+fn pace(next_at: &mut Instant, period: Duration, overruns: &mut u64) {
+    let now = Instant::now();
+    if now < *next_at {
+        std::thread::sleep(*next_at - now);
+        *next_at += period;
+    } else {
+        if now > *next_at + period {
+            *overruns += 1;
+        }
+        *next_at = now + period;
+    }
+}
+
+fn open_source(
+    p: &Profile,
+    map: &HdMap,
+    rig: &Rig,
+    sim: Option<&dyn SimSource>,
+) -> anyhow::Result<Box<dyn FrameSource>> {
+    Ok(match &p.source {
+        SourceProfile::Sim {
+            frames,
+            seed,
+            rate_hz,
+        } => match sim {
+            Some(sim) => sim.open(map, rig, *frames, *seed, *rate_hz)?,
+            // Refused at the top of `run`; kept as an error, not a panic.
+            None => return Err(BadInput("source.kind = \"sim\" needs the simulator".into()).into()),
+        },
+        SourceProfile::Replay { dir } => {
+            Box::new(ReplaySource::open(dir).map_err(|e| BadInput(e.to_string()))?)
+        }
+        SourceProfile::V4l2 {
+            cameras,
+            tolerance_ms,
+            timeout_ms,
+        } => {
+            let cams: Vec<V4l2Camera> = cameras
+                .iter()
+                .map(|c| V4l2Camera {
+                    device: c.device.clone(),
+                    spec: StreamSpec {
+                        camera: c.name.clone(),
+                        width: c.width,
+                        height: c.height,
+                        format: c.format,
+                    },
+                    fps: c.fps,
+                })
+                .collect();
+            let opts = V4l2Options {
+                tolerance_ns: (tolerance_ms * 1e6) as u64,
+                timeout: Duration::from_millis(*timeout_ms),
+                ..V4l2Options::default()
+            };
+            // At start a camera that cannot be opened is bad input naming it.
+            Box::new(
+                V4l2Source::open(&cams, opts)
+                    .map_err(|e| BadInput(format!("source.cameras: {e}")))?,
+            )
+        }
+    })
+}

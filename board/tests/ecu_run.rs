@@ -1,0 +1,108 @@
+//! The ECU binary, `bevloc`, as it runs on the car: a replay folder in, one record per set
+//! out; and a simulated profile refused with an error that says where it runs, since this
+//! binary links no simulator.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use bevloc_calib::Rig;
+use bevloc_capture::{FrameSet, FrameSource, ReplayWriter};
+use bevloc_sim::{Perturbation, SimFrameOptions, SimFrameSource, SimPath};
+use common::*;
+
+/// A replay folder of `frames` simulated sets on the Tokyo map (the dev profile's route).
+fn record(dir: &Path, frames: usize) -> PathBuf {
+    let map = bevloc_map::load_map(&tokyo(), &bevloc_map::LoadOptions::default()).unwrap();
+    let rig = Rig::load(&repo().join("calib/rigs/nuscenes_like.json")).unwrap();
+    let mut src = SimFrameSource::new(
+        &map,
+        &rig,
+        SimFrameOptions {
+            seed: 0,
+            path: SimPath::Route {
+                frames,
+                spacing_m: 1.0,
+            },
+            perturbation: Perturbation::PAPER,
+            period_ns: 83_333_333,
+        },
+    )
+    .unwrap();
+    let out = dir.join("replay");
+    let mut w = ReplayWriter::create(&out, src.streams()).unwrap();
+    let mut set = FrameSet::new(src.streams()).unwrap();
+    while src.next_set(&mut set).unwrap() {
+        w.push(&set).unwrap();
+    }
+    w.finish().unwrap();
+    out
+}
+
+/// The dev profile with absolute paths and `source` replaced by `source_toml`.
+fn profile(dir: &Path, source_toml: &str) -> PathBuf {
+    let body = std::fs::read_to_string(repo().join("board/profiles/x86_64-dev.toml")).unwrap();
+    let body = body.replace("../../", &format!("{}/", repo().display()));
+    let start = body.find("[source]").unwrap();
+    let end = start + 1 + body[start + 1..].find("\n[").unwrap() + 1;
+    let body = format!("{}{}\n{}", &body[..start], source_toml, &body[end..])
+        .replace("cpus = [0, 1]", "cpus = []");
+    let path = dir.join("p.toml");
+    std::fs::write(&path, body).unwrap();
+    path
+}
+
+#[test]
+fn the_ecu_binary_localizes_a_replay_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let replay = record(dir.path(), 2);
+    let p = profile(
+        dir.path(),
+        &format!(
+            "[source]\nkind = \"replay\"\ndir = \"{}\"\n",
+            replay.display()
+        ),
+    );
+    let out = bevloc(&["run", "--config", s(&p)]);
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stderr}");
+    let recs: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(recs.len(), 2, "{stdout}");
+    for (i, r) in recs.iter().enumerate() {
+        assert_eq!(r["bevloc"]["set"], i as u64, "{r}");
+        assert_eq!(r["bevloc"]["status"], "ok", "{r}");
+    }
+}
+
+#[test]
+fn a_simulated_profile_is_refused_and_told_where_it_runs() {
+    let dev = repo().join("board/profiles/x86_64-dev.toml");
+    for args in [
+        vec!["run", "--config", s(&dev)],
+        vec!["run", "--config", s(&dev), "--check"],
+    ] {
+        let out = bevloc(&args);
+        let (_, stderr) = text(&out);
+        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        assert!(
+            stderr.contains("source.kind = \"sim\"") && stderr.contains("bevloc-host"),
+            "{stderr}"
+        );
+    }
+}
+
+#[test]
+fn the_ecu_profile_checks_up_to_its_files() {
+    // The ECU profile's files are on the ECU: here it parses, then names its first missing file.
+    let ecu = repo().join("board/profiles/aarch64-ecu.toml");
+    let out = bevloc(&["run", "--config", s(&ecu), "--check"]);
+    let (_, stderr) = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("key `map`") && stderr.contains("/opt/bevloc"),
+        "{stderr}"
+    );
+}
