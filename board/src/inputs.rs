@@ -4,10 +4,12 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use bevloc_calib::{CalibError, Rig};
-use bevloc_map::{HdMap, MapError, QueryError};
+use bevloc_calib::Rig;
+use bevloc_map::HdMap;
 
-/// Marks an error as caused by the user's input (exit code 2).
+/// An error in the binary's own input (a flag, a profile key, a pose file): kind
+/// [`ErrorKind::Input`](bevloc_core::ErrorKind::Input), exit code 2. Library errors keep their
+/// own type and say their kind themselves (see [`crate::exit::kind_of`]).
 #[derive(Debug)]
 pub struct BadInput(pub String);
 
@@ -18,20 +20,6 @@ impl fmt::Display for BadInput {
 }
 
 impl std::error::Error for BadInput {}
-
-/// True if anything in the error's chain is bad input: a map or rig file error, a pose that is
-/// not finite or off the map, or an explicit [`BadInput`].
-pub fn is_bad_input(err: &anyhow::Error) -> bool {
-    err.chain().any(|e| {
-        e.is::<BadInput>()
-            || e.is::<MapError>()
-            || e.is::<CalibError>()
-            || matches!(
-                e.downcast_ref::<QueryError>(),
-                Some(QueryError::NonFinitePose { .. } | QueryError::OffMap { .. })
-            )
-    })
-}
 
 /// Loads a Lanelet2 map with the default options.
 pub fn load_map(path: &Path) -> anyhow::Result<HdMap> {
@@ -125,14 +113,5 @@ mod tests {
         assert!(parse_pose("nan,0,0").unwrap_err().0.contains("finite"));
         assert!(parse_pose("1,2").unwrap_err().0.contains("X,Y,YAW"));
         assert!(parse_pose("1,b,3").unwrap_err().0.contains("\"b\""));
-    }
-
-    #[test]
-    fn bad_input_is_found_through_context() {
-        let err = anyhow::Error::from(BadInput("x".into())).context("outer");
-        assert!(is_bad_input(&err));
-        let err = anyhow::Error::from(QueryError::OffMap { x: 1e4, y: 0.0 }).context("render");
-        assert!(is_bad_input(&err));
-        assert!(!is_bad_input(&anyhow::anyhow!("disk full")));
     }
 }

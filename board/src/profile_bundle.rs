@@ -18,7 +18,7 @@ pub fn run(args: &ProfileArgs) -> anyhow::Result<()> {
         .clone()
         .unwrap_or_else(|| tree_path(DEFAULT_MODEL));
     let bundle = open_bundle(&dir)?;
-    let golden = Golden::open(&bundle).map_err(|e| BadInput(e.to_string()))?;
+    let golden = Golden::open(&bundle)?;
     let by = if args.nodes {
         ProfileBy::Node
     } else {

@@ -206,9 +206,7 @@ fn open_source(
             // Refused at the top of `run`; kept as an error, not a panic.
             None => return Err(BadInput("source.kind = \"sim\" needs the simulator".into()).into()),
         },
-        SourceProfile::Replay { dir } => {
-            Box::new(ReplaySource::open(dir).map_err(|e| BadInput(e.to_string()))?)
-        }
+        SourceProfile::Replay { dir } => Box::new(ReplaySource::open(dir)?),
         SourceProfile::V4l2 {
             cameras,
             tolerance_ms,

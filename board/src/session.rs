@@ -21,9 +21,9 @@ pub fn tree_path(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
 }
 
-/// Opens a model bundle; a bad bundle is bad input (exit 2).
+/// Opens a model bundle; a bad bundle is bad input (`BundleError::kind`, exit 2).
 pub fn open_bundle(dir: &Path) -> anyhow::Result<Bundle> {
-    Bundle::open(dir).map_err(|e| anyhow::Error::new(BadInput(e.to_string())))
+    Ok(Bundle::open(dir)?)
 }
 
 /// Builds a localizer; a rig, stream or model mismatch is bad input.
@@ -47,7 +47,6 @@ pub fn localizer(
             ..LocalizerOptions::default()
         },
     )
-    .map_err(|e| anyhow::Error::new(BadInput(e.to_string())))
     .context("cannot set up the localizer")
 }
 

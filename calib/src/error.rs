@@ -3,6 +3,7 @@
 //! Checks on a rig built in code have no file; those errors carry `file: None` and print `rig`
 //! in its place. Loaders attach their path with [`CalibError::in_file`].
 
+use bevloc_core::ErrorKind;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
@@ -345,6 +346,34 @@ impl fmt::Display for Position {
             (Some(l), Some(c)) => write!(f, ":{l}:{c}"),
             (Some(l), None) => write!(f, ":{l}"),
             _ => Ok(()),
+        }
+    }
+}
+
+impl CalibError {
+    /// The kind of failure: a rig file that cannot be read or is wrong is the caller's input;
+    /// a rig that cannot be written is the system's.
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            CalibError::Write { .. } => ErrorKind::System,
+            CalibError::NotFound { .. }
+            | CalibError::Io { .. }
+            | CalibError::Json { .. }
+            | CalibError::Yaml { .. }
+            | CalibError::UnknownFormat { .. }
+            | CalibError::EmptyRig { .. }
+            | CalibError::MissingName { .. }
+            | CalibError::DuplicateCamera { .. }
+            | CalibError::NonFinite { .. }
+            | CalibError::NonPositive { .. }
+            | CalibError::PrincipalPointOutside { .. }
+            | CalibError::NonUnitQuaternion { .. }
+            | CalibError::BadShape { .. }
+            | CalibError::Unsupported { .. }
+            | CalibError::NameCount { .. }
+            | CalibError::MissingCameraInfo { .. }
+            | CalibError::VerticalOpticalAxis { .. }
+            | CalibError::BadWarpSpec { .. } => ErrorKind::Input,
         }
     }
 }

@@ -11,6 +11,7 @@ use std::time::Instant;
 
 use bevloc_calib::{Rig, WarpSpec, warp_tables};
 use bevloc_capture::{CaptureError, Decoder, FrameSet, MAX_CAMS, StreamSpec};
+use bevloc_core::ErrorKind;
 use bevloc_infer::{Bundle, HeadRunner, HeadTables, InferError, TValue, TrunkRunner};
 use bevloc_map::{BevRange, CompiledMap, HdMap, LocalMap, MapTensor, QueryError, encode};
 use bevloc_preprocess::Resizer;
@@ -86,6 +87,39 @@ pub enum StepError {
     Infer(#[from] InferError),
     #[error(transparent)]
     Worker(#[from] bevloc_infer::WorkerPanicked),
+}
+
+impl SetupError {
+    /// The kind of failure: a rig, stream, map or model that does not fit is the caller's
+    /// input; a thread that cannot start is the system's; wrapped errors say their own.
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            SetupError::RigMismatch { .. }
+            | SetupError::Stream { .. }
+            | SetupError::Model { .. } => ErrorKind::Input,
+            SetupError::Capture { source, .. } => source.kind(),
+            SetupError::Calib(e) => e.kind(),
+            SetupError::Map(e) => e.kind(),
+            SetupError::Bundle(e) => e.kind(),
+            SetupError::Infer(e) => e.kind(),
+            SetupError::Thread(_) => ErrorKind::System,
+        }
+    }
+}
+
+impl StepError {
+    /// The kind of failure: a bad initial pose or a frame set without the localizer's cameras
+    /// is the caller's input; a set in which no camera gave a usable frame is the system's
+    /// (the cameras); inference failures are internal.
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            StepError::InitialPose(e) => e.kind(),
+            StepError::Frames(_) => ErrorKind::Input,
+            StepError::NoCameras => ErrorKind::System,
+            StepError::Infer(e) => e.kind(),
+            StepError::Worker(e) => e.kind(),
+        }
+    }
 }
 
 /// The cameras one thread handles.

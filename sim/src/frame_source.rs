@@ -195,3 +195,13 @@ impl FrameSource for SimFrameSource {
         Ok(true)
     }
 }
+
+impl SimFrameError {
+    /// The kind of the wrapped error.
+    pub fn kind(&self) -> bevloc_core::ErrorKind {
+        match self {
+            SimFrameError::Trajectory(e) => e.kind(),
+            SimFrameError::Render { source, .. } => source.kind(),
+        }
+    }
+}

@@ -359,3 +359,20 @@ fn check_pose(p: &Isometry2<f64>) -> Result<(), RenderError> {
 
 #[cfg(test)]
 mod tests;
+
+impl RenderError {
+    /// The kind of failure: a camera or pose the renderer cannot use, or a supersampling
+    /// factor out of range, is input; buffers of the wrong size are the calling code's defect
+    /// (internal); an image that cannot be written is the system's.
+    pub fn kind(&self) -> bevloc_core::ErrorKind {
+        match self {
+            RenderError::BadCamera { .. }
+            | RenderError::BadPose { .. }
+            | RenderError::BadSupersample(_) => bevloc_core::ErrorKind::Input,
+            RenderError::BufferSize { .. } | RenderError::OutputCount { .. } => {
+                bevloc_core::ErrorKind::Internal
+            }
+            RenderError::Png { .. } => bevloc_core::ErrorKind::System,
+        }
+    }
+}

@@ -858,3 +858,15 @@ mod tests {
         assert_ne!(draw(9), draw(10));
     }
 }
+
+impl TrajectoryError {
+    /// The kind of failure: a map without usable lanes, a configuration out of range or a
+    /// route that cannot be found are all the caller's input (the map or the settings).
+    pub fn kind(&self) -> bevloc_core::ErrorKind {
+        match self {
+            TrajectoryError::NoLanes { .. }
+            | TrajectoryError::BadConfig { .. }
+            | TrajectoryError::RouteTooShort { .. } => bevloc_core::ErrorKind::Input,
+        }
+    }
+}

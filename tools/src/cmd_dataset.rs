@@ -53,16 +53,9 @@ pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
         native: args.native,
         ..DatasetOptions::default()
     };
-    let source = source(args, &rig, rig_file, options).map_err(|e| match e {
-        // A rig the preprocessing does not fit, a split without lanes, a bad option, a town
-        // seed without a valid map: the inputs are at fault. Anything else (compiling the
-        // map) is not.
-        e @ (DatasetError::Preprocess { .. }
-        | DatasetError::Trajectory(_)
-        | DatasetError::BadOption { .. }
-        | DatasetError::Place { .. }) => anyhow::Error::from(BadInput(e.to_string())),
-        e => anyhow::Error::from(e).context("cannot set up the dataset"),
-    })?;
+    // DatasetError says its kind: a rig the preprocessing does not fit, a split without lanes,
+    // a bad option or a town seed without a valid map is input (exit 2).
+    let source = source(args, &rig, rig_file, options).context("cannot set up the dataset")?;
     let plan = WritePlan {
         count: args.count,
         shard_size: args.shard_size,

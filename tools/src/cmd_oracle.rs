@@ -81,8 +81,7 @@ fn places(args: &OracleArgs) -> anyhow::Result<Vec<HdMap>> {
         let split: TownSplit = split.into();
         for k in 0..args.places as u64 {
             let seed = split.seed(k);
-            let town = generate_town(seed, &TownOptions::default())
-                .map_err(|e| BadInput(e.to_string()))?;
+            let town = generate_town(seed, &TownOptions::default())?;
             let map = town
                 .load(&format!("town-{seed}"))
                 .with_context(|| format!("town seed {seed} does not load"))?;

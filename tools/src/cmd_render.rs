@@ -37,8 +37,7 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
                 lateral_offset_m: 0.0,
                 ..TrajectoryConfig::default()
             };
-            let sampler =
-                TrajectorySampler::new(&map, config).map_err(|e| BadInput(e.to_string()))?;
+            let sampler = TrajectorySampler::new(&map, config)?;
             let p = sampler.sample(&mut ChaCha8Rng::seed_from_u64(args.seed));
             (p.world_from_vehicle_true, Some(p.lanelet_id))
         }

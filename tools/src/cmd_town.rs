@@ -3,7 +3,7 @@
 use std::ops::Range;
 
 use anyhow::Context;
-use bevloc_sim::town::{TownError, TownOptions, check_seeds, generate_town};
+use bevloc_sim::town::{TownOptions, check_seeds, generate_town};
 
 use crate::cli::TownArgs;
 use bevloc_board::inputs::BadInput;
@@ -43,10 +43,7 @@ pub fn run(args: &TownArgs) -> anyhow::Result<()> {
     let Some(out) = &args.out else {
         return Err(BadInput("--out FILE is required (or --check-seeds A..B)".into()).into());
     };
-    let town = generate_town(args.seed, &opts).map_err(|e| match e {
-        TownError::BadOptions { .. } => anyhow::Error::new(BadInput(e.to_string())),
-        other => anyhow::Error::new(other),
-    })?;
+    let town = generate_town(args.seed, &opts)?; // TownError says its kind (exit code).
     town.write(out).context("cannot write the town")?;
     let s = &town.summary;
     if args.json {

@@ -22,13 +22,32 @@ mod topdown;
 use std::process::ExitCode;
 
 use bevloc_board::{exit, profile_bundle, run_loop};
+use bevloc_core::ErrorKind;
 use clap::Parser;
 
 use crate::cli::{Cli, Command};
 
 fn main() -> ExitCode {
     exit::init_logging();
-    exit::finish(run(Cli::parse()))
+    exit::finish_with(run(Cli::parse()), &sim_kind)
+}
+
+/// The kind of the simulator's errors, which the ECU binary's classifier does not know.
+fn sim_kind(e: &(dyn std::error::Error + 'static)) -> Option<ErrorKind> {
+    use bevloc_sim::{DatasetError, RenderError, SimFrameError, TownError, TrajectoryError};
+    if let Some(e) = e.downcast_ref::<DatasetError>() {
+        return Some(e.kind());
+    }
+    if let Some(e) = e.downcast_ref::<TownError>() {
+        return Some(e.kind());
+    }
+    if let Some(e) = e.downcast_ref::<TrajectoryError>() {
+        return Some(e.kind());
+    }
+    if let Some(e) = e.downcast_ref::<SimFrameError>() {
+        return Some(e.kind());
+    }
+    e.downcast_ref::<RenderError>().map(RenderError::kind)
 }
 
 /// Runs one subcommand.

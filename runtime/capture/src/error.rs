@@ -1,5 +1,6 @@
 //! Capture errors, each naming the camera or file at fault.
 
+use bevloc_core::ErrorKind;
 use std::path::PathBuf;
 
 use crate::format::PixelFormat;
@@ -52,4 +53,21 @@ pub enum CaptureError {
         device: String,
         reason: String,
     },
+}
+
+impl CaptureError {
+    /// The kind of failure: a camera device that fails is the system's; a frame, stamp, camera
+    /// list or replay folder that is wrong is the caller's input.
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            CaptureError::Device { .. } => ErrorKind::System,
+            CaptureError::FrameLength { .. }
+            | CaptureError::FrameShape { .. }
+            | CaptureError::Jpeg { .. }
+            | CaptureError::BadCamera { .. }
+            | CaptureError::CameraCount { .. }
+            | CaptureError::Stamp { .. }
+            | CaptureError::Replay { .. } => ErrorKind::Input,
+        }
+    }
 }

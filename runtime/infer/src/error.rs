@@ -1,5 +1,6 @@
 //! What can go wrong with a model bundle, naming the file and the field at fault.
 
+use bevloc_core::ErrorKind;
 use std::path::PathBuf;
 
 /// A bundle that cannot be used. Every variant names the file; checks of the manifest name
@@ -82,4 +83,20 @@ pub enum InferError {
     /// otherwise fuse the pose with a meaningless covariance.
     #[error("head output sigma is not finite and non-negative: {sigma:?}")]
     BadSigma { sigma: [f32; 3] },
+}
+
+impl BundleError {
+    /// The kind of failure: a bundle that cannot be read, does not match its manifest or that
+    /// tract refuses is the caller's input (the wrong folder, a damaged or foreign bundle).
+    pub fn kind(&self) -> ErrorKind {
+        ErrorKind::Input
+    }
+}
+
+impl InferError {
+    /// The kind of failure: a graph that fails on inputs the runtime built, or outputs that are
+    /// not finite, are internal (a defect of the runtime or the network, not of the caller).
+    pub fn kind(&self) -> ErrorKind {
+        ErrorKind::Internal
+    }
 }

@@ -49,6 +49,13 @@ pub struct Worker {
 #[error("the second-core job panicked")]
 pub struct WorkerPanicked;
 
+impl WorkerPanicked {
+    /// A panicking job is a defect of the runtime.
+    pub fn kind(&self) -> bevloc_core::ErrorKind {
+        bevloc_core::ErrorKind::Internal
+    }
+}
+
 impl Worker {
     /// Starts the helper thread (named, so profilers and `top -H` show it).
     pub fn start(name: &str) -> std::io::Result<Worker> {

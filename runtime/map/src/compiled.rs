@@ -12,6 +12,7 @@
 //! rasterised), so the list is a superset of the true cells and a query never misses a part.
 
 use crate::element::{DashPhase, ElementClass, HdMap, Shape};
+use bevloc_core::ErrorKind;
 
 /// Grid cell size used by [`CompiledMap::from_map`]: the 60 m x 30 m query box then touches at
 /// most 5 x 5 cells whatever its yaw, and a cell holds only a few dozen parts in a dense city.
@@ -560,5 +561,13 @@ mod tests {
         let err = CompiledMap::from_map(&map(vec![])).unwrap_err();
         assert!(matches!(err, CompileError::NoElements { .. }));
         assert!(err.to_string().contains("'test'"), "{err}");
+    }
+}
+
+impl CompileError {
+    /// The kind of failure: a map that cannot be compiled (no elements, a non-finite point,
+    /// too large) is the caller's input.
+    pub fn kind(&self) -> ErrorKind {
+        ErrorKind::Input
     }
 }

@@ -3,6 +3,7 @@
 //! Lines and columns are 1-based and count from the start of the `.osm` file, as an editor
 //! shows them.
 
+use bevloc_core::ErrorKind;
 use std::path::PathBuf;
 
 /// What went wrong while loading a map, and where.
@@ -118,4 +119,12 @@ pub enum MapError {
         ways: usize,
         relations: usize,
     },
+}
+
+impl MapError {
+    /// The kind of failure: a map file that cannot be read, parsed or projected is always the
+    /// caller's input.
+    pub fn kind(&self) -> ErrorKind {
+        ErrorKind::Input
+    }
 }

@@ -21,6 +21,7 @@
 //! The result lives in a [`LocalMap`] of fixed capacity (the `MAX_QUERY_*` constants below);
 //! an element that does not fit is left out whole and counted in [`QueryStats`], never a panic.
 
+use bevloc_core::ErrorKind;
 use heapless::Vec as HVec;
 use nalgebra::Isometry2;
 use serde::{Deserialize, Serialize};
@@ -799,3 +800,17 @@ pub use reframe::{MARGIN_PAD_M, margin_range};
 
 #[cfg(test)]
 mod tests;
+
+impl QueryError {
+    /// The kind of failure: a pose that is not finite or off the map, or a range from the
+    /// model's manifest that is empty, is input; a hand-built local map that overflows is the
+    /// caller's code at fault (internal).
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            QueryError::NonFinitePose { .. }
+            | QueryError::OffMap { .. }
+            | QueryError::InvalidRange { .. } => ErrorKind::Input,
+            QueryError::LocalMapFull { .. } => ErrorKind::Internal,
+        }
+    }
+}

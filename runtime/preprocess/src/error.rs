@@ -1,5 +1,7 @@
 //! Errors of preprocessing: a spec that does not fit its source, or buffers of the wrong size.
 
+use bevloc_core::ErrorKind;
+
 /// What is wrong with a preprocessing spec or its buffers. Each names the field or buffer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum PreprocessError {
@@ -79,4 +81,12 @@ pub enum PreprocessError {
         /// Bytes it holds.
         actual: usize,
     },
+}
+
+impl PreprocessError {
+    /// The kind of failure: a crop or resize that does not fit the camera, or a buffer of the
+    /// wrong length, is the caller's input.
+    pub fn kind(&self) -> ErrorKind {
+        ErrorKind::Input
+    }
 }

@@ -80,3 +80,30 @@ pub enum DatasetError {
     #[error("place {place}: {message}")]
     Place { place: String, message: String },
 }
+
+impl DatasetError {
+    /// The kind of failure: options, a rig the preprocessing does not fit, a map or a place
+    /// that gives no samples are input; files that cannot be written or read are the system's;
+    /// a sample of the wrong shape is a defect of its producer (internal). Wrapped errors say
+    /// their own kind.
+    pub fn kind(&self) -> bevloc_core::ErrorKind {
+        match self {
+            DatasetError::CreateDir { .. }
+            | DatasetError::Write { .. }
+            | DatasetError::Read { .. } => bevloc_core::ErrorKind::System,
+            DatasetError::Safetensors { .. }
+            | DatasetError::SampleShape { .. }
+            | DatasetError::Sample { .. } => bevloc_core::ErrorKind::Internal,
+            DatasetError::BadOption { .. } | DatasetError::Place { .. } => {
+                bevloc_core::ErrorKind::Input
+            }
+            DatasetError::Preprocess { source, .. } | DatasetError::Resize { source, .. } => {
+                source.kind()
+            }
+            DatasetError::Trajectory(e) => e.kind(),
+            DatasetError::Compile(e) => e.kind(),
+            DatasetError::Query { source, .. } => source.kind(),
+            DatasetError::Render { source, .. } => source.kind(),
+        }
+    }
+}

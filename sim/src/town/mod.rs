@@ -419,3 +419,16 @@ pub fn check_seeds(seeds: std::ops::Range<u64>, opts: &TownOptions) -> SeedCheck
     }
     out
 }
+
+impl TownError {
+    /// The kind of failure: options out of range are input; a seed for which no draw gives a
+    /// valid map is the generator's defect (internal); a file that cannot be written is the
+    /// system's.
+    pub fn kind(&self) -> bevloc_core::ErrorKind {
+        match self {
+            TownError::BadOptions { .. } => bevloc_core::ErrorKind::Input,
+            TownError::Invalid { .. } => bevloc_core::ErrorKind::Internal,
+            TownError::Io { .. } => bevloc_core::ErrorKind::System,
+        }
+    }
+}

@@ -10,6 +10,7 @@
 
 use super::{LocalMap, QueryError, RunSpec};
 use crate::element::{DashPhase, ElementClass, Shape};
+use bevloc_core::ErrorKind;
 
 /// Shape codes of the ragged layout.
 const SHAPES: [Shape; 3] = [Shape::Point, Shape::Polyline, Shape::Polygon];
@@ -188,5 +189,12 @@ impl LocalMap {
             out.push_element(id, class, shape, dash, &specs)?;
         }
         Ok(out)
+    }
+}
+
+impl RaggedError {
+    /// The kind of failure: ragged arrays that do not form a local map are the caller's input.
+    pub fn kind(&self) -> ErrorKind {
+        ErrorKind::Input
     }
 }
