@@ -8,7 +8,6 @@ use bevloc_capture::{FrameSet, FrameSource, StreamSpec};
 use bevloc_map::HdMap;
 use bevloc_sim::Perturbation;
 use bevloc_sim::{SimFrameOptions, SimFrameSource, SimPath};
-use nalgebra::Isometry2;
 
 /// The repository root.
 pub fn root() -> PathBuf {
@@ -26,7 +25,7 @@ pub struct Inputs {
     pub rig: Rig,
     pub streams: Vec<StreamSpec>,
     pub set: FrameSet,
-    pub initial: Isometry2<f64>,
+    pub initial: bevloc_runtime::Pose2,
 }
 
 /// The Tokyo map, the default rig and the first frame set of seed 1's random poses.
@@ -50,7 +49,7 @@ pub fn inputs() -> Inputs {
     .expect("the simulator starts");
     let mut set = FrameSet::new(src.streams()).expect("a frame set");
     assert!(src.next_set(&mut set).expect("a rendered set"));
-    let initial = bevloc_runtime::from_xyyaw(set.initial.expect("the sim gives an initial pose"));
+    let initial = set.initial.expect("the sim gives an initial pose");
     Inputs {
         streams: src.streams().to_vec(),
         map,

@@ -31,7 +31,7 @@ fn bench(c: &mut Criterion) {
             };
             let mut loc = Localizer::new(&b, &rig, &map, &streams, opts).unwrap();
             g.bench_function(format!("{variant}/{threads}t"), |bch| {
-                bch.iter(|| black_box(loc.step(&set, &init).unwrap()))
+                bch.iter(|| black_box(loc.step(&set, init).unwrap()))
             });
         }
     }

@@ -33,7 +33,7 @@ fn warm(variant: &str) -> Warm {
     let mut loc = Localizer::new(&bundle, &inputs.rig, &inputs.map, &inputs.streams, opts)
         .expect("the localizer starts");
     // Warm-up: first-run allocations and lazy initialisation are not the steady state.
-    loc.step(&inputs.set, &inputs.initial)
+    loc.step(&inputs.set, inputs.initial)
         .expect("a warm-up step");
     Warm { loc, inputs }
 }
@@ -43,11 +43,7 @@ fn warm(variant: &str) -> Warm {
 #[library_benchmark]
 #[bench::f32_1t(args = ("f32"), setup = warm)]
 fn step(mut w: Warm) -> (Warm, PoseEstimate) {
-    let est = black_box(
-        w.loc
-            .step(&w.inputs.set, &w.inputs.initial)
-            .expect("a step"),
-    );
+    let est = black_box(w.loc.step(&w.inputs.set, w.inputs.initial).expect("a step"));
     (w, est)
 }
 

@@ -7,7 +7,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use bevloc_capture::FrameSet;
+use bevloc_capture::{FrameSet, Pose2};
 use serde::Deserialize;
 
 use crate::inputs::BadInput;
@@ -26,17 +26,18 @@ pub struct PoseMsg {
 }
 
 impl PoseMsg {
-    fn xyyaw(&self) -> Option<[f64; 3]> {
-        let p = [self.x, self.y, self.yaw_deg.to_radians()];
-        p.iter().all(|v| v.is_finite()).then_some(p)
+    /// The pose in radians, if every component is finite.
+    fn pose(&self) -> Option<Pose2> {
+        let p = Pose2::new(self.x, self.y, self.yaw_deg.to_radians());
+        p.is_finite().then_some(p)
     }
 }
 
 /// What a set gets.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Initial {
-    /// x m, y m, yaw rad in the map frame.
-    Pose([f64; 3]),
+    /// `world_from_vehicle` in the map frame.
+    Pose(Pose2),
     /// The newest pose is older than the profile's `max_age_ms`.
     Stale { age_ms: f64 },
     /// No pose yet (nothing received, or the file starts after this set).
@@ -49,15 +50,15 @@ const DATAGRAM: usize = 1024;
 /// The initial-pose provider of a run.
 pub enum InitialPoses {
     Source,
-    Fixed([f64; 3]),
+    Fixed(Pose2),
     File {
         /// (stamp ns, pose) in stamp order.
-        poses: Vec<(u64, [f64; 3])>,
+        poses: Vec<(u64, Pose2)>,
         max_age_ns: u64,
     },
     Udp {
         socket: UdpSocket,
-        latest: Option<([f64; 3], Instant)>,
+        latest: Option<(Pose2, Instant)>,
         max_age: Duration,
         buf: Box<[u8; DATAGRAM]>,
         /// Datagrams that were not a pose message.
@@ -71,7 +72,7 @@ impl InitialPoses {
         Ok(match profile {
             InitialPoseProfile::Source => InitialPoses::Source,
             InitialPoseProfile::Fixed { x, y, yaw_deg } => {
-                InitialPoses::Fixed([*x, *y, yaw_deg.to_radians()])
+                InitialPoses::Fixed(Pose2::new(*x, *y, yaw_deg.to_radians()))
             }
             InitialPoseProfile::File { path, max_age_ms } => InitialPoses::File {
                 poses: read_pose_file(path)?,
@@ -134,15 +135,15 @@ impl InitialPoses {
 /// arrival time: the sender's clock need not be the cameras'.
 fn drain(
     socket: &UdpSocket,
-    latest: &mut Option<([f64; 3], Instant)>,
+    latest: &mut Option<(Pose2, Instant)>,
     buf: &mut [u8],
     rejected: &mut u64,
 ) {
     loop {
         match socket.recv_from(buf) {
             Ok((n, from)) => match serde_json::from_slice::<PoseMsg>(&buf[..n]) {
-                Ok(msg) if msg.xyyaw().is_some() => {
-                    *latest = msg.xyyaw().map(|p| (p, Instant::now()));
+                Ok(msg) if msg.pose().is_some() => {
+                    *latest = msg.pose().map(|p| (p, Instant::now()));
                 }
                 Ok(_) => {
                     *rejected += 1;
@@ -163,7 +164,7 @@ fn drain(
 }
 
 /// Reads a JSON-lines pose file; every line must be a finite, stamped pose, in stamp order.
-fn read_pose_file(path: &Path) -> anyhow::Result<Vec<(u64, [f64; 3])>> {
+fn read_pose_file(path: &Path) -> anyhow::Result<Vec<(u64, Pose2)>> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| BadInput(format!("{}: cannot read: {e}", path.display())))?;
     let mut poses = Vec::new();
@@ -176,7 +177,7 @@ fn read_pose_file(path: &Path) -> anyhow::Result<Vec<(u64, [f64; 3])>> {
         let msg: PoseMsg = serde_json::from_str(line).map_err(|e| at(e.to_string()))?;
         let stamp = msg.stamp_ns.ok_or_else(|| at("no stamp_ns".into()))?;
         let pose = msg
-            .xyyaw()
+            .pose()
             .ok_or_else(|| at("x, y and yaw_deg must be finite".into()))?;
         if poses.last().is_some_and(|(s, _)| *s > stamp) {
             return Err(at(format!("stamp_ns {stamp} is before the line above's")).into());
@@ -225,10 +226,10 @@ mod tests {
         let Initial::Pose(a) = p.for_set(&set_at(120_000_000)) else {
             panic!()
         };
-        assert!((a[2] - std::f64::consts::FRAC_PI_2).abs() < 1e-12 && a[0] == 1.0);
+        assert!((a.yaw_rad - std::f64::consts::FRAC_PI_2).abs() < 1e-12 && a.x_m == 1.0);
         assert_eq!(
             p.for_set(&set_at(200_000_000)),
-            Initial::Pose([3.0, 4.0, 0.0])
+            Initial::Pose(Pose2::new(3.0, 4.0, 0.0))
         );
         assert_eq!(
             p.for_set(&set_at(300_000_000)),
@@ -287,7 +288,7 @@ mod tests {
         tx.send_to(br#"{"x": 1e999, "y": 6, "yaw_deg": 0}"#, to)
             .unwrap();
         std::thread::sleep(Duration::from_millis(20));
-        assert_eq!(p.for_set(&set), Initial::Pose([5.0, 6.0, 0.0]));
+        assert_eq!(p.for_set(&set), Initial::Pose(Pose2::new(5.0, 6.0, 0.0)));
         let InitialPoses::Udp { rejected, .. } = &p else {
             panic!()
         };

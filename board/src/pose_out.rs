@@ -7,7 +7,7 @@ use std::fs::File;
 use std::io::Write;
 use std::net::{SocketAddr, UdpSocket};
 
-use bevloc_runtime::{CameraFaultAt, Latency, PoseEstimate, Status};
+use bevloc_runtime::{CameraFaultAt, Latency, Pose2, PoseEstimate, Status};
 use serde::Serialize;
 
 use crate::inputs::BadInput;
@@ -158,24 +158,27 @@ pub fn covariance_of(s: [f64; 3], yaw: f64) -> [f64; 36] {
 /// delta). Without it, the profile's `output.sigma`, constants measured in the true vehicle
 /// frame, turn with the refined yaw. An unconstrained pose is the initial one passed through:
 /// it has the initial pose's error (`output.initial_sigma`).
-pub fn pose_covariance(out: &OutputProfile, initial: [f64; 3], est: &PoseEstimate) -> [f64; 36] {
+pub fn pose_covariance(out: &OutputProfile, initial: Pose2, est: &PoseEstimate) -> [f64; 36] {
+    let yaw = est.world_from_vehicle.yaw_rad;
     match (est.status, est.sigma) {
-        (Status::Unconstrained, _) => covariance(&out.initial_sigma, est.yaw),
-        (Status::Ok | Status::Degraded, Some(s)) => covariance_of(s, initial[2]),
-        (Status::Ok | Status::Degraded, None) => covariance(&out.sigma, est.yaw),
+        (Status::Unconstrained, _) => covariance(&out.initial_sigma, yaw),
+        (Status::Ok | Status::Degraded, Some(s)) => covariance_of(s, initial.yaw_rad),
+        (Status::Ok | Status::Degraded, None) => covariance(&out.sigma, yaw),
     }
 }
 
-/// The record of a localized set. `initial` is the pose it started from.
+/// The record of a localized set. `initial` is the pose it started from. The ROS message
+/// shapes (position, quaternion) exist only here, at the edge.
 pub fn pose_record<'a>(
     out: &'a OutputProfile,
     set: u64,
-    initial: [f64; 3],
+    initial: Pose2,
     est: &'a PoseEstimate,
     cov: &'a mut [f64; 36],
 ) -> Record<'a> {
     *cov = pose_covariance(out, initial, est);
-    let half = est.yaw / 2.0;
+    let p = est.world_from_vehicle;
+    let half = p.yaw_rad / 2.0;
     Record {
         header: Header {
             stamp: Time::from_ns(est.stamp_ns),
@@ -184,8 +187,8 @@ pub fn pose_record<'a>(
         pose: Some(PoseWithCovariance {
             pose: Pose {
                 position: Point {
-                    x: est.x,
-                    y: est.y,
+                    x: p.x_m,
+                    y: p.y_m,
                     z: 0.0,
                 },
                 orientation: Quaternion {
@@ -200,7 +203,7 @@ pub fn pose_record<'a>(
         bevloc: Extras {
             set,
             status: est.status.into(),
-            initial: Some(initial),
+            initial: Some(initial.to_array()),
             delta: Some(est.delta),
             missing_cameras: &est.missing_cameras,
             camera_faults: &est.camera_faults,
@@ -357,9 +360,7 @@ mod tests {
         let out = OutputProfile::default();
         let est = PoseEstimate {
             stamp_ns: 3_250_000_000,
-            x: 1.0,
-            y: 2.0,
-            yaw: std::f64::consts::PI,
+            world_from_vehicle: Pose2::new(1.0, 2.0, std::f64::consts::PI),
             delta: [0.1, 0.2, 0.0],
             sigma: None,
             status: Status::Degraded,
@@ -373,7 +374,7 @@ mod tests {
             latency: Latency::default(),
         };
         let mut cov = [0.0; 36];
-        let r = pose_record(&out, 7, [1.0, 2.0, 3.0], &est, &mut cov);
+        let r = pose_record(&out, 7, Pose2::new(1.0, 2.0, 3.0), &est, &mut cov);
         let v = serde_json::to_value(&r).unwrap();
         assert_eq!(v["header"]["stamp"]["sec"], 3);
         assert_eq!(v["header"]["stamp"]["nanosec"], 250_000_000);
@@ -395,12 +396,10 @@ mod tests {
     fn the_networks_sigma_gives_the_covariance_when_there_is_one() {
         let out = OutputProfile::default();
         // Started facing north; refined 0.05 rad further left.
-        let initial = [5.0, 6.0, std::f64::consts::FRAC_PI_2];
+        let initial = Pose2::new(5.0, 6.0, std::f64::consts::FRAC_PI_2);
         let mut est = PoseEstimate {
             stamp_ns: 0,
-            x: 5.5,
-            y: 6.5,
-            yaw: initial[2] + 0.05,
+            world_from_vehicle: Pose2::new(5.5, 6.5, initial.yaw_rad + 0.05),
             delta: [0.5, 0.5, 0.05],
             sigma: Some([2.0, 1.0, 0.1]),
             status: Status::Ok,
@@ -429,14 +428,14 @@ mod tests {
         est.sigma = None;
         assert_eq!(
             pose_covariance(&out, initial, &est),
-            covariance(&out.sigma, est.yaw)
+            covariance(&out.sigma, est.world_from_vehicle.yaw_rad)
         );
         // Unconstrained: the initial pose's error, whatever the estimate carries.
         est.status = Status::Unconstrained;
         est.sigma = Some([2.0, 1.0, 0.1]);
         assert_eq!(
             pose_covariance(&out, initial, &est),
-            covariance(&out.initial_sigma, est.yaw)
+            covariance(&out.initial_sigma, est.world_from_vehicle.yaw_rad)
         );
     }
 }

@@ -15,7 +15,7 @@ use bevloc_capture::{
     FrameSet, FrameSource, ReplaySource, StreamSpec, V4l2Camera, V4l2Options, V4l2Source,
 };
 use bevloc_map::HdMap;
-use bevloc_runtime::from_xyyaw;
+use bevloc_runtime::Pose2;
 
 use crate::args::RunArgs;
 use crate::inputs::{BadInput, load_map, load_rig};
@@ -90,7 +90,7 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
         p.threads
     );
     let mut cov = [0.0; 36];
-    let mut last: Option<[f64; 3]> = None;
+    let mut last: Option<Pose2> = None;
     let mut counts = Counts::default();
     let mut next_at = Instant::now();
     let mut i = 0u64;
@@ -109,10 +109,10 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
                     Some((Outcome::Error, None, text.into()))
                 }
                 Ok(true) => match poses.for_set(&set) {
-                    Initial::Pose(initial) => match loc.step(&set, &from_xyyaw(initial)) {
+                    Initial::Pose(initial) => match loc.step(&set, initial) {
                         Ok(est) => {
                             sink.send(&pose_record(&p.output, i, initial, &est, &mut cov))?;
-                            last = Some([est.x, est.y, est.yaw]);
+                            last = Some(est.world_from_vehicle);
                             counts.poses += 1;
                             None
                         }
@@ -154,13 +154,15 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
         "source ended"
     };
     match last {
-        Some([x, y, yaw]) => log::info!(
-            "{why} after {i} sets ({} poses, {} faults, {} late, {} unsent); last pose x {x:.3} m, y {y:.3} m, yaw {:.3} deg",
+        Some(p) => log::info!(
+            "{why} after {i} sets ({} poses, {} faults, {} late, {} unsent); last pose x {:.3} m, y {:.3} m, yaw {:.3} deg",
             counts.poses,
             counts.faults,
             counts.overruns,
             sink.failed,
-            yaw.to_degrees()
+            p.x_m,
+            p.y_m,
+            p.yaw_rad.to_degrees()
         ),
         None => log::info!("{why} after {i} sets; no pose"),
     }

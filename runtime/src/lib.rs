@@ -16,6 +16,6 @@ pub use bevloc_capture as capture;
 pub use bevloc_infer as infer;
 pub use localizer::{Localizer, LocalizerOptions, SetupError, StepError, bev_range, warp_spec};
 pub use pose::{
-    CameraFault, CameraFaultAt, Latency, PoseEstimate, Status, error_in_vehicle, from_xyyaw,
-    refine, to_xyyaw,
+    CameraFault, CameraFaultAt, Latency, Pose2, PoseEstimate, Status, error_in_vehicle, isometry,
+    pose2, refine, relative,
 };

@@ -15,9 +15,10 @@ use bevloc_core::ErrorKind;
 use bevloc_infer::{Bundle, HeadRunner, HeadTables, InferError, TValue, TrunkRunner};
 use bevloc_map::{BevRange, CompiledMap, HdMap, LocalMap, MapTensor, QueryError, encode};
 use bevloc_preprocess::Resizer;
-use nalgebra::Isometry2;
 
-use crate::pose::{CameraFault, CameraFaultAt, Latency, PoseEstimate, Status, refine, to_xyyaw};
+use crate::pose::{
+    CameraFault, CameraFaultAt, Latency, Pose2, PoseEstimate, Status, isometry, pose2, refine,
+};
 use bevloc_infer::Worker;
 
 /// How a localizer runs.
@@ -388,12 +389,13 @@ impl Localizer {
         &self.streams
     }
 
-    /// Refines `initial` (`world_from_vehicle`) with the frames of `set`.
+    /// Refines `world_from_vehicle_initial` with the frames of `set`.
     pub fn step(
         &mut self,
         set: &FrameSet,
-        initial: &Isometry2<f64>,
+        world_from_vehicle_initial: Pose2,
     ) -> Result<PoseEstimate, StepError> {
+        let initial = &isometry(world_from_vehicle_initial);
         let t_start = Instant::now();
         if set.slots.len() != self.streams.len() {
             return Err(StepError::Frames(format!(
@@ -430,7 +432,7 @@ impl Localizer {
             inputs.vector_mask.copy_from_slice(flat.vector_mask);
         }
         let map_ms = t_map.elapsed().as_secs_f64() * 1e3;
-        let p0 = to_xyyaw(initial);
+        let p0 = pose2(initial);
         let mut latency = Latency {
             map_ms,
             ..Latency::default()
@@ -439,9 +441,7 @@ impl Localizer {
             latency.total_ms = t_start.elapsed().as_secs_f64() * 1e3;
             return Ok(PoseEstimate {
                 stamp_ns: set.stamp_ns,
-                x: p0[0],
-                y: p0[1],
-                yaw: p0[2],
+                world_from_vehicle: p0,
                 delta: [0.0; 3],
                 sigma: None,
                 status: Status::Unconstrained,
@@ -495,7 +495,7 @@ impl Localizer {
         latency.fusion_ms = stages.fusion_ms;
         let delta = d.map(f64::from);
         let sigma = self.head.sigma().map(|s| s.map(f64::from));
-        let refined = to_xyyaw(&refine(initial, delta));
+        let refined = pose2(&refine(initial, delta));
         let status = if missing.is_empty() && !set.unsynchronized {
             Status::Ok
         } else {
@@ -504,9 +504,7 @@ impl Localizer {
         latency.total_ms = t_start.elapsed().as_secs_f64() * 1e3;
         Ok(PoseEstimate {
             stamp_ns: set.stamp_ns,
-            x: refined[0],
-            y: refined[1],
-            yaw: refined[2],
+            world_from_vehicle: refined,
             delta,
             sigma,
             status,

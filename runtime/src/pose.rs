@@ -3,30 +3,45 @@
 //! Frames: map x east, y north; vehicle x forward, y left (ISO 8855); yaw counter-clockwise,
 //! radians. The network predicts `init_from_true` in the initial vehicle frame, so the refined
 //! pose is `world_from_true = world_from_init * init_from_true`.
+//!
+//! Poses travel from source to sink as [`Pose2`] (`world_from_vehicle`, plain data from
+//! `bevloc-core`); the algebra converts to nalgebra's `Isometry2` here and nowhere else.
 
+pub use bevloc_core::Pose2;
 use nalgebra::{Isometry2, Vector2};
 use serde::Serialize;
 
-/// A pose from (x m, y m, yaw rad).
-pub fn from_xyyaw(p: [f64; 3]) -> Isometry2<f64> {
-    Isometry2::new(Vector2::new(p[0], p[1]), p[2])
+/// The isometry of a pose, for the algebra.
+pub fn isometry(p: Pose2) -> Isometry2<f64> {
+    Isometry2::new(Vector2::new(p.x_m, p.y_m), p.yaw_rad)
 }
 
-/// (x m, y m, yaw rad in (-pi, pi]) of a pose.
-pub fn to_xyyaw(p: &Isometry2<f64>) -> [f64; 3] {
-    [p.translation.x, p.translation.y, p.rotation.angle()]
+/// The pose of an isometry (yaw in (-pi, pi]).
+pub fn pose2(p: &Isometry2<f64>) -> Pose2 {
+    Pose2::new(p.translation.x, p.translation.y, p.rotation.angle())
+}
+
+/// A relative pose `[dx m, dy m, dyaw rad]` (the network's delta) as an isometry.
+fn delta_isometry(d: [f64; 3]) -> Isometry2<f64> {
+    Isometry2::new(Vector2::new(d[0], d[1]), d[2])
 }
 
 /// `initial ⊕ delta`: the refined pose.
 pub fn refine(world_from_init: &Isometry2<f64>, init_from_true: [f64; 3]) -> Isometry2<f64> {
-    world_from_init * from_xyyaw(init_from_true)
+    world_from_init * delta_isometry(init_from_true)
+}
+
+/// `truth⁻¹ ∘ estimate`: where `estimate` lies in the vehicle frame of `truth`, as
+/// `[x m, y m, yaw rad]` (for the initial pose against the truth: the delta the network should
+/// predict).
+pub fn relative(truth: Pose2, estimate: Pose2) -> [f64; 3] {
+    pose2(&(isometry(truth).inverse() * isometry(estimate))).to_array()
 }
 
 /// The error of `estimate` against `truth` in the true vehicle frame: (longitudinal m along
 /// vehicle x, lateral m along vehicle y, yaw rad).
-pub fn error_in_vehicle(estimate: &Isometry2<f64>, truth: &Isometry2<f64>) -> [f64; 3] {
-    let e = truth.inverse() * estimate;
-    to_xyyaw(&e)
+pub fn error_in_vehicle(estimate: Pose2, truth: Pose2) -> [f64; 3] {
+    relative(truth, estimate)
 }
 
 /// How far the estimate can be trusted (defined in `bevloc-core`).
@@ -59,10 +74,8 @@ pub use bevloc_core::MAX_CAMS;
 pub struct PoseEstimate {
     /// The frame set's stamp, nanoseconds.
     pub stamp_ns: u64,
-    /// Refined pose in the map frame: metres, metres, radians.
-    pub x: f64,
-    pub y: f64,
-    pub yaw: f64,
+    /// The refined pose in the map frame.
+    pub world_from_vehicle: Pose2,
     /// The network's `init_from_true` (dx m, dy m, dyaw rad); zero when unconstrained.
     pub delta: [f64; 3],
     /// The network's per-axis one-sigma of `delta` (x m, y m, yaw rad, in the vehicle frame
@@ -87,21 +100,21 @@ mod tests {
     #[test]
     fn refine_composes_in_the_initial_vehicle_frame() {
         // Facing north (yaw 90 deg), one metre forward is one metre north.
-        let init = from_xyyaw([10.0, 20.0, FRAC_PI_2]);
-        let p = to_xyyaw(&refine(&init, [1.0, 0.0, 0.0]));
-        assert!((p[0] - 10.0).abs() < 1e-12 && (p[1] - 21.0).abs() < 1e-12);
+        let init = isometry(Pose2::new(10.0, 20.0, FRAC_PI_2));
+        let p = pose2(&refine(&init, [1.0, 0.0, 0.0]));
+        assert!((p.x_m - 10.0).abs() < 1e-12 && (p.y_m - 21.0).abs() < 1e-12);
         // One metre left of a north-facing car is one metre west.
-        let p = to_xyyaw(&refine(&init, [0.0, 1.0, 0.1]));
-        assert!((p[0] - 9.0).abs() < 1e-12 && (p[1] - 20.0).abs() < 1e-12);
-        assert!((p[2] - (FRAC_PI_2 + 0.1)).abs() < 1e-12);
+        let p = pose2(&refine(&init, [0.0, 1.0, 0.1]));
+        assert!((p.x_m - 9.0).abs() < 1e-12 && (p.y_m - 20.0).abs() < 1e-12);
+        assert!((p.yaw_rad - (FRAC_PI_2 + 0.1)).abs() < 1e-12);
     }
 
     #[test]
     fn errors_are_longitudinal_then_lateral_in_the_true_frame() {
-        let truth = from_xyyaw([0.0, 0.0, FRAC_PI_2]);
+        let truth = Pose2::new(0.0, 0.0, FRAC_PI_2);
         // 0.5 m north of a north-facing car: longitudinal +0.5; 0.2 m east: lateral -0.2.
-        let est = from_xyyaw([0.2, 0.5, FRAC_PI_2 + 0.01]);
-        let e = error_in_vehicle(&est, &truth);
+        let est = Pose2::new(0.2, 0.5, FRAC_PI_2 + 0.01);
+        let e = error_in_vehicle(est, truth);
         assert!(
             (e[0] - 0.5).abs() < 1e-12 && (e[1] + 0.2).abs() < 1e-12,
             "{e:?}"
@@ -111,7 +124,11 @@ mod tests {
 
     #[test]
     fn yaw_wraps_into_minus_pi_pi() {
-        let p = to_xyyaw(&refine(&from_xyyaw([0.0, 0.0, 3.1]), [0.0, 0.0, 0.1]));
-        assert!(p[2] < 0.0 && (p[2] - (3.2 - 2.0 * std::f64::consts::PI)).abs() < 1e-12);
+        let p = pose2(&refine(
+            &isometry(Pose2::new(0.0, 0.0, 3.1)),
+            [0.0, 0.0, 0.1],
+        ))
+        .yaw_rad;
+        assert!(p < 0.0 && (p - (3.2 - 2.0 * std::f64::consts::PI)).abs() < 1e-12);
     }
 }

@@ -9,7 +9,6 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use bevloc_capture::Decoder;
 use bevloc_preprocess::{PreprocessSpec, Resizer};
-use bevloc_runtime::from_xyyaw;
 use bevloc_runtime::worker::Worker;
 use common::*;
 
@@ -70,8 +69,8 @@ fn steady_state_allocations_are_constant_and_all_in_tract() {
         let mut per_step = Vec::new();
         for k in 0..8 {
             let set = &sets[k % 2];
-            let init = from_xyyaw(set.initial.unwrap());
-            let (est, n) = count(|| loc.step(set, &init).unwrap());
+            let init = set.initial.unwrap();
+            let (est, n) = count(|| loc.step(set, init).unwrap());
             assert_eq!(est.status, bevloc_runtime::Status::Ok);
             per_step.push(n);
         }

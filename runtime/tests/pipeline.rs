@@ -4,8 +4,7 @@ mod common;
 
 use bevloc_capture::{FrameSet, FrameSource, PixelFormat, StreamSpec};
 use bevloc_runtime::{
-    CameraFault, CameraFaultAt, Localizer, LocalizerOptions, SetupError, Status, StepError,
-    from_xyyaw,
+    CameraFault, CameraFaultAt, Localizer, LocalizerOptions, Pose2, SetupError, Status, StepError,
 };
 use common::*;
 
@@ -16,12 +15,13 @@ fn the_same_inputs_give_the_same_bits_across_runs_and_thread_counts() {
     let mut one = localizer(&b, &rig, &map, &src, 1);
     let mut two = localizer(&b, &rig, &map, &src, 2);
     for set in &sets {
-        let init = from_xyyaw(set.initial.unwrap());
-        let a = one.step(set, &init).unwrap();
-        let a2 = one.step(set, &init).unwrap();
-        let c = two.step(set, &init).unwrap();
+        let init = set.initial.unwrap();
+        let a = one.step(set, init).unwrap();
+        let a2 = one.step(set, init).unwrap();
+        let c = two.step(set, init).unwrap();
         let bits = |e: &bevloc_runtime::PoseEstimate| {
-            [e.x, e.y, e.yaw, e.delta[0], e.delta[1], e.delta[2]].map(f64::to_bits)
+            let p = e.world_from_vehicle;
+            [p.x_m, p.y_m, p.yaw_rad, e.delta[0], e.delta[1], e.delta[2]].map(f64::to_bits)
         };
         assert_eq!(bits(&a), bits(&a2), "second run differs");
         assert_eq!(bits(&a), bits(&c), "two threads differ from one");
@@ -46,10 +46,10 @@ fn int8_runs_and_stays_near_f32() {
     let (src, sets) = sets(&map, &rig, 1);
     let mut f = localizer(&bundle("f32"), &rig, &map, &src, 2);
     let mut q = localizer(&bundle("int8-qop"), &rig, &map, &src, 2);
-    let init = from_xyyaw(sets[0].initial.unwrap());
+    let init = sets[0].initial.unwrap();
     let (a, c) = (
-        f.step(&sets[0], &init).unwrap(),
-        q.step(&sets[0], &init).unwrap(),
+        f.step(&sets[0], init).unwrap(),
+        q.step(&sets[0], init).unwrap(),
     );
     for k in 0..3 {
         assert!(
@@ -66,9 +66,9 @@ fn a_missing_camera_degrades_and_no_camera_is_an_error() {
     let (map, rig, b) = (map(), rig(), bundle("f32"));
     let (src, mut sets) = sets(&map, &rig, 1);
     let mut loc = localizer(&b, &rig, &map, &src, 2);
-    let init = from_xyyaw(sets[0].initial.unwrap());
+    let init = sets[0].initial.unwrap();
     sets[0].slots[4].mark_missing();
-    let est = loc.step(&sets[0], &init).unwrap();
+    let est = loc.step(&sets[0], init).unwrap();
     assert_eq!(est.status, Status::Degraded);
     assert_eq!(est.missing_cameras.as_slice(), &[4]);
     assert_eq!(
@@ -82,7 +82,7 @@ fn a_missing_camera_degrades_and_no_camera_is_an_error() {
         s.mark_missing();
     }
     assert!(matches!(
-        loc.step(&sets[0], &init),
+        loc.step(&sets[0], init),
         Err(StepError::NoCameras)
     ));
 }
@@ -93,15 +93,13 @@ fn nan_and_off_map_initial_poses_are_refused_before_inference() {
     let (src, sets) = sets(&map, &rig, 1);
     let mut loc = localizer(&b, &rig, &map, &src, 1);
     let err = loc
-        .step(&sets[0], &from_xyyaw([f64::NAN, 0.0, 0.0]))
+        .step(&sets[0], Pose2::new(f64::NAN, 0.0, 0.0))
         .unwrap_err();
     assert!(
         matches!(err, StepError::InitialPose(_)) && err.to_string().contains("not finite"),
         "{err}"
     );
-    let err = loc
-        .step(&sets[0], &from_xyyaw([1e6, 1e6, 0.0]))
-        .unwrap_err();
+    let err = loc.step(&sets[0], Pose2::new(1e6, 1e6, 0.0)).unwrap_err();
     assert!(err.to_string().contains("outside the map"), "{err}");
 }
 
@@ -121,9 +119,9 @@ fn too_few_map_elements_pass_the_initial_pose_through_flagged() {
     )
     .unwrap();
     let p = sets[0].initial.unwrap();
-    let est = loc.step(&sets[0], &from_xyyaw(p)).unwrap();
+    let est = loc.step(&sets[0], p).unwrap();
     assert_eq!(est.status, Status::Unconstrained);
-    assert_eq!([est.x, est.y, est.yaw], p);
+    assert_eq!(est.world_from_vehicle, p);
     assert_eq!(est.delta, [0.0; 3]);
     assert_eq!(est.sigma, None);
 }
@@ -152,9 +150,7 @@ fn frames_of_the_wrong_size_or_format_are_named() {
         ..other[1].clone()
     };
     let wrong = FrameSet::new(&other).unwrap();
-    let err = loc
-        .step(&wrong, &from_xyyaw(sets[0].initial.unwrap()))
-        .unwrap_err();
+    let err = loc.step(&wrong, sets[0].initial.unwrap()).unwrap_err();
     assert!(
         matches!(err, StepError::Frames(_)) && err.to_string().contains("CAM_FRONT"),
         "{err}"
@@ -177,9 +173,9 @@ fn yuyv_and_mjpeg_frames_localize_like_rgb() {
     // The same rendered frames, re-encoded as YUYV and MJPEG, give a pose close to RGB's.
     let (map, rig, b) = (map(), rig(), bundle("f32"));
     let (src, sets) = sets(&map, &rig, 1);
-    let init = from_xyyaw(sets[0].initial.unwrap());
+    let init = sets[0].initial.unwrap();
     let rgb = localizer(&b, &rig, &map, &src, 2)
-        .step(&sets[0], &init)
+        .step(&sets[0], init)
         .unwrap();
     for format in [PixelFormat::Yuyv, PixelFormat::Mjpeg] {
         let streams: Vec<StreamSpec> = src
@@ -197,10 +193,11 @@ fn yuyv_and_mjpeg_frames_localize_like_rgb() {
         }
         let mut loc =
             Localizer::new(&b, &rig, &map, &streams, LocalizerOptions::default()).unwrap();
-        let est = loc.step(&set, &init).unwrap();
+        let est = loc.step(&set, init).unwrap();
         assert_eq!(est.status, Status::Ok);
+        let (p, q) = (est.world_from_vehicle, rgb.world_from_vehicle);
         assert!(
-            (est.x - rgb.x).abs() < 0.15 && (est.y - rgb.y).abs() < 0.15,
+            (p.x_m - q.x_m).abs() < 0.15 && (p.y_m - q.y_m).abs() < 0.15,
             "{format}: {est:?} vs {rgb:?}"
         );
     }

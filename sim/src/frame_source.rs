@@ -9,7 +9,7 @@
 //! the images are rendered with is the calibration the runtime is given.
 
 use bevloc_calib::Rig;
-use bevloc_capture::{CaptureError, FrameSet, FrameSource, PixelFormat, StreamSpec};
+use bevloc_capture::{CaptureError, FrameSet, FrameSource, PixelFormat, Pose2, StreamSpec};
 use bevloc_map::HdMap;
 use nalgebra::Isometry2;
 use rand::SeedableRng;
@@ -20,9 +20,10 @@ use crate::{
     TrajectorySampler, sim_world,
 };
 
-/// (x m, y m, yaw rad in (-pi, pi]): the runtime's `to_xyyaw`, which this crate does not link.
-fn pose_xyyaw(p: &Isometry2<f64>) -> [f64; 3] {
-    [p.translation.x, p.translation.y, p.rotation.angle()]
+/// The pose of an isometry (yaw in (-pi, pi]): the runtime's `pose2`, which this crate does
+/// not link.
+fn pose2(p: &Isometry2<f64>) -> Pose2 {
+    Pose2::new(p.translation.x, p.translation.y, p.rotation.angle())
 }
 
 /// Where the simulated vehicle goes.
@@ -63,7 +64,7 @@ pub struct SimFrameSource {
     rig: Rig,
     renderer: Renderer,
     poses: Vec<SamplePose>,
-    initial: Vec<[f64; 3]>,
+    initial: Vec<Pose2>,
     streams: Vec<StreamSpec>,
     seed: u64,
     period_ns: u64,
@@ -96,7 +97,7 @@ impl SimFrameSource {
             .iter()
             .map(|p| {
                 let d = options.perturbation.sample(&mut rng);
-                pose_xyyaw(&(p.world_from_vehicle_true * d))
+                pose2(&(p.world_from_vehicle_true * d))
             })
             .collect();
         // The simulated world (`crate::sim_world`): give the localizer the same map.
@@ -190,7 +191,7 @@ impl FrameSource for SimFrameSource {
             slot.commit(len, stamp_ns, i as u64)?;
         }
         set.stamp_ns = stamp_ns;
-        set.truth = Some(pose_xyyaw(&pose.world_from_vehicle_true));
+        set.truth = Some(pose2(&pose.world_from_vehicle_true));
         set.initial = Some(self.initial[i]);
         Ok(true)
     }

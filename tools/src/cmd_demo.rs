@@ -4,7 +4,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use bevloc_capture::{FrameSet, FrameSource};
-use bevloc_runtime::{Status, error_in_vehicle, from_xyyaw};
+use bevloc_runtime::{Status, error_in_vehicle, isometry};
 use bevloc_sim::Perturbation;
 use bevloc_sim::{SimFrameOptions, SimFrameSource, SimPath};
 use serde_json::json;
@@ -76,13 +76,12 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         let (Some(initial), Some(truth)) = (set.initial, set.truth) else {
             anyhow::bail!("simulated set {i} has no initial or true pose");
         };
-        let (initial, truth) = (from_xyyaw(initial), from_xyyaw(truth));
         let est = loc
-            .step(&set, &initial)
+            .step(&set, initial)
             .with_context(|| format!("frame {i}"))?;
-        let refined = from_xyyaw([est.x, est.y, est.yaw]);
-        let e0 = error_in_vehicle(&initial, &truth);
-        let e1 = error_in_vehicle(&refined, &truth);
+        let refined = est.world_from_vehicle;
+        let e0 = error_in_vehicle(initial, truth);
+        let e1 = error_in_vehicle(refined, truth);
         constrained.push(est.status != Status::Unconstrained);
         init_err.push(e0);
         ref_err.push(e1);
@@ -101,9 +100,9 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         };
         println!(
             "{i:5}  {status:<13} {:9.2} {:9.2} {:9.2} | {:+6.2} {:+6.2} {:+6.2}   [{:+6.2} {:+6.2} {:+6.2}] | {:6.1}",
-            est.x,
-            est.y,
-            est.yaw.to_degrees(),
+            refined.x_m,
+            refined.y_m,
+            refined.yaw_rad.to_degrees(),
             e1[0],
             e1[1],
             e1[2].to_degrees(),
@@ -116,8 +115,8 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         if args.overlay_every > 0 && i.is_multiple_of(args.overlay_every) {
             let cam = &rig.cameras[front];
             let mut rgb = set.slots[front].bytes().to_vec();
-            draw_map(&mut rgb, cam, &map, &initial, [255, 60, 40], 40.0);
-            draw_map(&mut rgb, cam, &map, &refined, [40, 255, 80], 40.0);
+            draw_map(&mut rgb, cam, &map, &isometry(initial), [255, 60, 40], 40.0);
+            draw_map(&mut rgb, cam, &map, &isometry(refined), [40, 255, 80], 40.0);
             let path = args.out.join(format!("overlay_{i:03}.png"));
             image::save_buffer(&path, &rgb, cam.width, cam.height, image::ColorType::Rgb8)
                 .with_context(|| format!("cannot write {}", path.display()))?;

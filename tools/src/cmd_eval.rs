@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use bevloc_capture::{FrameSet, FrameSource};
-use bevloc_runtime::{Status, error_in_vehicle, from_xyyaw, to_xyyaw};
+use bevloc_runtime::{Status, error_in_vehicle, relative};
 use bevloc_sim::Perturbation;
 use bevloc_sim::{SimFrameOptions, SimFrameSource, SimPath};
 use serde_json::json;
@@ -114,18 +114,12 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         let (Some(init), Some(truth)) = (set.initial, set.truth) else {
             anyhow::bail!("simulated set {i} has no initial or true pose");
         };
-        let (init, truth) = (from_xyyaw(init), from_xyyaw(truth));
-        initial_errs.push(error_in_vehicle(&init, &truth));
+        initial_errs.push(error_in_vehicle(init, truth));
         // What the network should have found: `init_from_true`, the frame of its sigma.
-        let true_delta = to_xyyaw(&(init.inverse() * truth));
+        let true_delta = relative(init, truth);
         for (loc, t) in locs.iter_mut().zip(&mut tracks) {
-            let est = loc
-                .step(&set, &init)
-                .with_context(|| format!("frame {i}"))?;
-            t.errs.push(error_in_vehicle(
-                &from_xyyaw([est.x, est.y, est.yaw]),
-                &truth,
-            ));
+            let est = loc.step(&set, init).with_context(|| format!("frame {i}"))?;
+            t.errs.push(error_in_vehicle(est.world_from_vehicle, truth));
             t.latency_ms.push(est.latency.total_ms);
             if let Some(sigma) = est.sigma {
                 t.coverage.add(est.delta, true_delta, sigma);

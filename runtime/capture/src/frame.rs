@@ -4,7 +4,7 @@ use crate::error::CaptureError;
 use crate::format::PixelFormat;
 
 /// Most cameras in a set (the rig and model limit; defined in `bevloc-core`).
-pub use bevloc_core::MAX_CAMS;
+pub use bevloc_core::{MAX_CAMS, Pose2};
 
 /// What one camera delivers: its name, size and format.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -121,20 +121,17 @@ impl FrameSlot {
     }
 }
 
-/// A pose as (x m, y m, yaw rad) in the map frame; plain data so capture stays free of the
-/// pose algebra.
-pub type PoseXyYaw = [f64; 3];
-
 /// One frame per camera, in rig order, plus what the source knows about the vehicle.
 #[derive(Debug, Clone)]
 pub struct FrameSet {
     pub slots: heapless::Vec<FrameSlot, MAX_CAMS>,
     /// The set's stamp: the newest frame's, nanoseconds.
     pub stamp_ns: u64,
-    /// The initial pose for this set, if the source has one (simulation, replay).
-    pub initial: Option<PoseXyYaw>,
-    /// The true pose, if known (simulation, annotated replay).
-    pub truth: Option<PoseXyYaw>,
+    /// The initial `world_from_vehicle` for this set, if the source has one (simulation,
+    /// replay): plain data, so capture stays free of the pose algebra.
+    pub initial: Option<Pose2>,
+    /// The true `world_from_vehicle`, if known (simulation, annotated replay).
+    pub truth: Option<Pose2>,
     /// Frames the source dropped while assembling this set (out of tolerance), reported so
     /// that no frame is lost silently.
     pub dropped: u32,

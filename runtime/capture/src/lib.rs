@@ -19,7 +19,7 @@ pub mod v4l2;
 pub use decode::{Decoder, yuyv_to_rgb};
 pub use error::CaptureError;
 pub use format::PixelFormat;
-pub use frame::{FrameSet, FrameSlot, MAX_CAMS, PoseXyYaw, StreamSpec};
+pub use frame::{FrameSet, FrameSlot, MAX_CAMS, Pose2, StreamSpec};
 pub use replay::{ReplaySource, ReplayWriter};
 pub use source::FrameSource;
 pub use sync::{DEFAULT_TOLERANCE_NS, Synchronizer};

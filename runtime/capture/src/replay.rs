@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::error::CaptureError;
-use crate::frame::{FrameSet, PoseXyYaw, StreamSpec};
+use crate::frame::{FrameSet, Pose2, StreamSpec};
 use crate::source::FrameSource;
 use crate::sync::Synchronizer;
 
@@ -38,8 +38,9 @@ pub struct RecordedFrame {
 #[serde(deny_unknown_fields)]
 pub struct RecordedSet {
     pub stamp_ns: u64,
-    pub initial: Option<PoseXyYaw>,
-    pub truth: Option<PoseXyYaw>,
+    /// `world_from_vehicle` as `[x m, y m, yaw rad]`: the file keeps the array form.
+    pub initial: Option<[f64; 3]>,
+    pub truth: Option<[f64; 3]>,
     pub frames: Vec<RecordedFrame>,
 }
 
@@ -156,8 +157,8 @@ impl FrameSource for ReplaySource {
             slot.commit(len, frame.stamp_ns, i as u64)?;
         }
         set.stamp_ns = rec.stamp_ns;
-        set.initial = rec.initial;
-        set.truth = rec.truth;
+        set.initial = rec.initial.map(Pose2::from_array);
+        set.truth = rec.truth.map(Pose2::from_array);
         Ok(true)
     }
 }
@@ -224,8 +225,8 @@ impl ReplayWriter {
         }
         self.index.sets.push(RecordedSet {
             stamp_ns: set.stamp_ns,
-            initial: set.initial,
-            truth: set.truth,
+            initial: set.initial.map(Pose2::to_array),
+            truth: set.truth.map(Pose2::to_array),
             frames,
         });
         Ok(())
