@@ -51,6 +51,9 @@ pub fn library_kind(e: &(dyn Error + 'static)) -> Option<ErrorKind> {
     if let Some(e) = e.downcast_ref::<bevloc_map::CompileError>() {
         return Some(e.kind());
     }
+    if let Some(e) = e.downcast_ref::<bevloc_map::BlobError>() {
+        return Some(e.kind());
+    }
     if let Some(e) = e.downcast_ref::<bevloc_map::RaggedError>() {
         return Some(e.kind());
     }

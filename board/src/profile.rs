@@ -13,6 +13,8 @@ use crate::inputs::BadInput;
 /// A board profile, checked.
 #[derive(Debug, Clone)]
 pub struct Profile {
+    /// A Lanelet2 `.osm` map (parsed and compiled at start) or a compiled `.bevmap` file
+    /// (`bevloc-host map --compile`: loaded as is, no XML on the car).
     pub map: PathBuf,
     pub rig: PathBuf,
     pub model: PathBuf,

@@ -5,6 +5,7 @@
 //! cleanly between sets, with the sink flushed and the last pose logged.
 
 use std::borrow::Cow;
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -14,7 +15,7 @@ use bevloc_calib::Rig;
 use bevloc_capture::{
     FrameSet, FrameSource, ReplaySource, StreamSpec, V4l2Camera, V4l2Options, V4l2Source,
 };
-use bevloc_map::HdMap;
+use bevloc_map::{BLOB_EXTENSION, CompiledMap, HdMap};
 use bevloc_runtime::Pose2;
 
 use crate::args::RunArgs;
@@ -22,7 +23,7 @@ use crate::inputs::{BadInput, load_map, load_rig};
 use crate::pose_in::{Initial, InitialPoses};
 use crate::pose_out::{Outcome, Sink, fault_record, pose_record};
 use crate::profile::{Profile, SourceProfile, load_profile};
-use crate::session::{localizer, open_bundle};
+use crate::session::{localizer_compiled, open_bundle};
 
 /// The simulated camera source, which the ECU binary does not link: the host tool passes one
 /// to [`run`] for profiles with `source.kind = "sim"`.
@@ -64,15 +65,12 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&stop)).context("cannot handle signals")?;
     }
-    // A simulated source renders the simulated world: the localizer gets that map too.
-    let map = match (&p.source, sim) {
-        (SourceProfile::Sim { .. }, Some(sim)) => sim.world(load_map(&p.map)?),
-        _ => load_map(&p.map)?,
-    };
+    let (map, compiled) = load_maps(&p, &args.config, sim)?;
     let (rig, _) = load_rig(Some(&p.rig))?;
     let bundle = open_bundle(&p.model)?;
-    let mut source = open_source(&p, &map, &rig, sim)?;
-    let mut loc = localizer(&bundle, &rig, &map, source.streams(), p.threads)?;
+    let mut source = open_source(&p, map.as_ref(), &rig, sim)?;
+    drop(map); // the source has what it needs; the loop queries the compiled map only
+    let mut loc = localizer_compiled(&bundle, &rig, compiled, source.streams(), p.threads)?;
     drop(bundle); // the plans are in the localizer; the bundle's graphs are not needed
     let mut poses = InitialPoses::open(&p.initial_pose)?;
     let mut sink = Sink::open(&p.output.sink)?;
@@ -192,9 +190,48 @@ fn pace(next_at: &mut Instant, period: Duration, overruns: &mut u64) {
     }
 }
 
+/// The profile's map: a compiled `.bevmap` is loaded as is (the ECU's way: no XML parser, no
+/// compile at start); a Lanelet2 `.osm` is parsed and compiled, and kept for a simulated
+/// source, which renders the simulated world of it (the localizer then gets that world too).
+fn load_maps(
+    p: &Profile,
+    config: &Path,
+    sim: Option<&dyn SimSource>,
+) -> anyhow::Result<(Option<HdMap>, CompiledMap)> {
+    let is_blob = p.map.extension().is_some_and(|e| e == BLOB_EXTENSION);
+    match (&p.source, sim) {
+        (SourceProfile::Sim { .. }, _) if is_blob => Err(BadInput(format!(
+            "{}: map = {}: a simulated source renders the Lanelet2 map: give the .osm file",
+            config.display(),
+            p.map.display()
+        ))
+        .into()),
+        _ if is_blob => {
+            let compiled = CompiledMap::load(&p.map).context("cannot load map")?;
+            log::info!(
+                "map {}: {} elements, compiled ({})",
+                compiled.name(),
+                compiled.elements().len(),
+                p.map.display()
+            );
+            Ok((None, compiled))
+        }
+        (SourceProfile::Sim { .. }, Some(sim)) => {
+            let world = sim.world(load_map(&p.map)?);
+            let compiled = CompiledMap::from_map(&world).context("cannot compile the map")?;
+            Ok((Some(world), compiled))
+        }
+        _ => {
+            let map = load_map(&p.map)?;
+            let compiled = CompiledMap::from_map(&map).context("cannot compile the map")?;
+            Ok((None, compiled))
+        }
+    }
+}
+
 fn open_source(
     p: &Profile,
-    map: &HdMap,
+    map: Option<&HdMap>,
     rig: &Rig,
     sim: Option<&dyn SimSource>,
 ) -> anyhow::Result<Box<dyn FrameSource>> {
@@ -203,10 +240,15 @@ fn open_source(
             frames,
             seed,
             rate_hz,
-        } => match sim {
-            Some(sim) => sim.open(map, rig, *frames, *seed, *rate_hz)?,
-            // Refused at the top of `run`; kept as an error, not a panic.
-            None => return Err(BadInput("source.kind = \"sim\" needs the simulator".into()).into()),
+        } => match (sim, map) {
+            (Some(sim), Some(map)) => sim.open(map, rig, *frames, *seed, *rate_hz)?,
+            // Refused at the top of `run` and by `load_maps`; kept as an error, not a panic.
+            _ => {
+                return Err(BadInput(
+                    "source.kind = \"sim\" needs the simulator and the .osm map".into(),
+                )
+                .into());
+            }
         },
         SourceProfile::Replay { dir } => Box::new(ReplaySource::open(dir)?),
         SourceProfile::V4l2 {

@@ -6,7 +6,7 @@ use anyhow::Context;
 use bevloc_calib::Rig;
 use bevloc_capture::StreamSpec;
 use bevloc_infer::Bundle;
-use bevloc_map::HdMap;
+use bevloc_map::{CompiledMap, HdMap};
 use bevloc_runtime::{Localizer, LocalizerOptions};
 
 use crate::inputs::BadInput;
@@ -26,7 +26,8 @@ pub fn open_bundle(dir: &Path) -> anyhow::Result<Bundle> {
     Ok(Bundle::open(dir)?)
 }
 
-/// Builds a localizer; a rig, stream or model mismatch is bad input.
+/// Builds a localizer on a Lanelet2 map (compiled here); a rig, stream or model mismatch is
+/// bad input.
 pub fn localizer(
     bundle: &Bundle,
     rig: &Rig,
@@ -34,10 +35,22 @@ pub fn localizer(
     streams: &[StreamSpec],
     threads: usize,
 ) -> anyhow::Result<Localizer> {
+    let compiled = CompiledMap::from_map(map).context("cannot compile the map")?;
+    localizer_compiled(bundle, rig, compiled, streams, threads)
+}
+
+/// Builds a localizer on a compiled map (see [`localizer`]).
+pub fn localizer_compiled(
+    bundle: &Bundle,
+    rig: &Rig,
+    map: CompiledMap,
+    streams: &[StreamSpec],
+    threads: usize,
+) -> anyhow::Result<Localizer> {
     if !(1..=2).contains(&threads) {
         return Err(BadInput(format!("--threads must be 1 or 2, got {threads}")).into());
     }
-    Localizer::new(
+    Localizer::with_compiled_map(
         bundle,
         rig,
         map,

@@ -77,6 +77,60 @@ fn the_ecu_binary_localizes_a_replay_folder() {
     }
 }
 
+/// The records' localization fields (latency and timing left out).
+fn poses(stdout: &str) -> Vec<serde_json::Value> {
+    stdout
+        .lines()
+        .map(|l| {
+            let r: serde_json::Value = serde_json::from_str(l).unwrap();
+            serde_json::json!([r["pose"], r["bevloc"]["delta"], r["bevloc"]["status"]])
+        })
+        .collect()
+}
+
+#[test]
+fn a_compiled_map_file_localizes_like_the_lanelet2_map_it_came_from() {
+    let dir = tempfile::tempdir().unwrap();
+    let replay = record(dir.path(), 2);
+    let source = format!(
+        "[source]\nkind = \"replay\"\ndir = \"{}\"\n",
+        replay.display()
+    );
+    let osm = profile(dir.path(), &source);
+    let from_osm = bevloc(&["run", "--config", s(&osm)]);
+    let (stdout_osm, stderr) = text(&from_osm);
+    assert!(from_osm.status.success(), "{stderr}");
+    // What `bevloc-host map --compile` writes (the same library call).
+    let map = bevloc_map::load_map(&tokyo(), &bevloc_map::LoadOptions::default()).unwrap();
+    let blob = dir.path().join("tokyo.bevmap");
+    bevloc_map::CompiledMap::from_map(&map)
+        .unwrap()
+        .save(&blob)
+        .unwrap();
+    let body = std::fs::read_to_string(&osm).unwrap();
+    let body = body.replace(s(&tokyo()), s(&blob));
+    assert!(body.contains("tokyo.bevmap"), "{body}");
+    let compiled = dir.path().join("compiled.toml");
+    std::fs::write(&compiled, body).unwrap();
+    let from_blob = bevloc(&["run", "--config", s(&compiled)]);
+    let (stdout_blob, stderr) = text(&from_blob);
+    assert!(from_blob.status.success(), "{stderr}");
+    assert_eq!(poses(&stdout_blob), poses(&stdout_osm));
+    assert_eq!(poses(&stdout_blob).len(), 2);
+    // A damaged file is bad input that names it.
+    let mut bytes = std::fs::read(&blob).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0x55;
+    std::fs::write(&blob, bytes).unwrap();
+    let out = bevloc(&["run", "--config", s(&compiled)]);
+    let (_, stderr) = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("tokyo.bevmap") && stderr.contains("corrupt"),
+        "{stderr}"
+    );
+}
+
 #[test]
 fn a_simulated_profile_is_refused_and_told_where_it_runs() {
     let dev = repo().join("board/profiles/x86_64-dev.toml");

@@ -233,11 +233,24 @@ pub fn bev_range(b: &Bundle) -> BevRange {
 }
 
 impl Localizer {
-    /// Checks that rig, streams and model agree, then allocates everything a step needs.
+    /// Compiles `map`, then [`Localizer::with_compiled_map`].
     pub fn new(
         bundle: &Bundle,
         rig: &Rig,
         map: &HdMap,
+        streams: &[StreamSpec],
+        options: LocalizerOptions,
+    ) -> Result<Localizer, SetupError> {
+        let map = CompiledMap::from_map(map)?;
+        Localizer::with_compiled_map(bundle, rig, map, streams, options)
+    }
+
+    /// Checks that rig, streams and model agree, then allocates everything a step needs. The
+    /// map is the compiled form (a `.bevmap` file the ECU loads, or one compiled at start).
+    pub fn with_compiled_map(
+        bundle: &Bundle,
+        rig: &Rig,
+        map: CompiledMap,
         streams: &[StreamSpec],
         options: LocalizerOptions,
     ) -> Result<Localizer, SetupError> {
@@ -370,7 +383,7 @@ impl Localizer {
             worker,
             head,
             zero_feature,
-            map: CompiledMap::from_map(map)?,
+            map,
             range: bev_range(bundle),
             local: LocalMap::new_boxed(),
             tensor,

@@ -25,7 +25,8 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Print one JSON object of statistics about a Lanelet2 map: element count and total length
-    /// per class (boundary, divider, stop_line, crossing, pole) and the extent.
+    /// per class (boundary, divider, stop_line, crossing, pole) and the extent. With
+    /// `--compile FILE.bevmap`, also write the compiled map the ECU loads instead of the XML.
     Map(MapArgs),
     /// Render each camera of a rig at one pose (one PNG per camera, named by camera) and a
     /// top-down PNG of the map elements around the pose (topdown.png: 60 m x 30 m at 0.1 m per
@@ -148,6 +149,10 @@ pub struct RigArg {
 pub struct MapArgs {
     #[command(flatten)]
     pub map: MapArg,
+    /// Also compile the map and write it to FILE (ending .bevmap): the form the ECU loads
+    /// without parsing XML (docs/formats/compiled-map.md).
+    #[arg(long, value_name = "FILE")]
+    pub compile: Option<PathBuf>,
 }
 
 /// `bevloc-host render`.

@@ -32,6 +32,25 @@ fn map_prints_one_json_object_with_the_five_classes_on_both_maps() {
 }
 
 #[test]
+fn compile_writes_the_map_file_the_ecu_loads() {
+    let dir = tempfile::tempdir().unwrap();
+    let blob = dir.path().join("tokyo.bevmap");
+    let out = host(&["map", "--map", s(&tokyo()), "--compile", s(&blob)]);
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stdout.contains("\"classes\""), "{stdout}");
+    let compiled = bevloc_map::CompiledMap::load(&blob).unwrap();
+    let map = bevloc_map::load_map(&tokyo(), &bevloc_map::LoadOptions::default()).unwrap();
+    assert_eq!(compiled, bevloc_map::CompiledMap::from_map(&map).unwrap());
+    // Another ending is refused before anything is written.
+    let other = dir.path().join("tokyo.bin");
+    let out = host(&["map", "--map", s(&tokyo()), "--compile", s(&other)]);
+    let (_, stderr) = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains(".bevmap") && !other.exists(), "{stderr}");
+}
+
+#[test]
 fn malformed_osm_is_bad_input_and_names_the_line() {
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("broken.osm");

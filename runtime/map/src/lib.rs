@@ -22,6 +22,7 @@ pub mod projection;
 pub mod stats;
 
 // Runtime side: compiled map, query, encoding.
+pub mod blob;
 pub mod compiled;
 pub mod encode;
 pub mod query;
@@ -38,6 +39,7 @@ pub use projection::OriginOverride;
 pub use stats::{MapStats, map_stats};
 
 // Re-exports of the runtime side:
+pub use blob::{BLOB_EXTENSION, BLOB_FORMAT_VERSION, BlobError};
 pub use compiled::{CompileError, CompiledElement, CompiledMap, Extent};
 pub use encode::{ATTRS, EncodeStats, MAX_ELEMENTS, MAX_VECTORS, MapTensor, MapTensorFlat, encode};
 pub use query::{
