@@ -6,6 +6,7 @@
 
 pub mod affinity;
 pub mod args;
+pub mod clock;
 pub mod exit;
 pub mod inputs;
 pub mod machine;

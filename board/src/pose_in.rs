@@ -4,12 +4,13 @@
 
 use std::net::UdpSocket;
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Context;
 use bevloc_capture::{FrameSet, Pose2};
 use serde::Deserialize;
 
+use crate::clock::Clock;
 use crate::inputs::BadInput;
 use crate::profile::InitialPoseProfile;
 
@@ -58,7 +59,8 @@ pub enum InitialPoses {
     },
     Udp {
         socket: UdpSocket,
-        latest: Option<(Pose2, Instant)>,
+        /// The newest pose and when it arrived (on the loop's clock).
+        latest: Option<(Pose2, Duration)>,
         max_age: Duration,
         buf: Box<[u8; DATAGRAM]>,
         /// Datagrams that were not a pose message.
@@ -97,7 +99,7 @@ impl InitialPoses {
     }
 
     /// The initial pose for `set`.
-    pub fn for_set(&mut self, set: &FrameSet) -> Initial {
+    pub fn for_set(&mut self, set: &FrameSet, clock: &dyn Clock) -> Initial {
         match self {
             InitialPoses::Source => set.initial.map_or(Initial::Missing, Initial::Pose),
             InitialPoses::Fixed(p) => Initial::Pose(*p),
@@ -118,13 +120,19 @@ impl InitialPoses {
                 buf,
                 rejected,
             } => {
-                drain(socket, latest, &mut buf[..], rejected);
-                match latest {
+                drain(socket, latest, &mut buf[..], rejected, clock);
+                match *latest {
                     None => Initial::Missing,
-                    Some((p, at)) if at.elapsed() <= *max_age => Initial::Pose(*p),
-                    Some((_, at)) => Initial::Stale {
-                        age_ms: at.elapsed().as_secs_f64() * 1e3,
-                    },
+                    Some((p, at)) => {
+                        let age = clock.now().saturating_sub(at);
+                        if age <= *max_age {
+                            Initial::Pose(p)
+                        } else {
+                            Initial::Stale {
+                                age_ms: age.as_secs_f64() * 1e3,
+                            }
+                        }
+                    }
                 }
             }
         }
@@ -135,15 +143,16 @@ impl InitialPoses {
 /// arrival time: the sender's clock need not be the cameras'.
 fn drain(
     socket: &UdpSocket,
-    latest: &mut Option<(Pose2, Instant)>,
+    latest: &mut Option<(Pose2, Duration)>,
     buf: &mut [u8],
     rejected: &mut u64,
+    clock: &dyn Clock,
 ) {
     loop {
         match socket.recv_from(buf) {
             Ok((n, from)) => match serde_json::from_slice::<PoseMsg>(&buf[..n]) {
                 Ok(msg) if msg.pose().is_some() => {
-                    *latest = msg.pose().map(|p| (p, Instant::now()));
+                    *latest = msg.pose().map(|p| (p, clock.now()));
                 }
                 Ok(_) => {
                     *rejected += 1;
@@ -193,6 +202,7 @@ fn read_pose_file(path: &Path) -> anyhow::Result<Vec<(u64, Pose2)>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::clock::ManualClock;
     use bevloc_capture::{PixelFormat, StreamSpec};
 
     fn set_at(stamp_ns: u64) -> FrameSet {
@@ -217,22 +227,23 @@ mod tests {
              {\"stamp_ns\": 200000000, \"x\": 3, \"y\": 4, \"yaw_deg\": 0}\n",
         )
         .unwrap();
+        let clock = ManualClock::default();
         let mut p = InitialPoses::open(&InitialPoseProfile::File {
             path: path.clone(),
             max_age_ms: 50.0,
         })
         .unwrap();
-        assert_eq!(p.for_set(&set_at(50_000_000)), Initial::Missing);
-        let Initial::Pose(a) = p.for_set(&set_at(120_000_000)) else {
+        assert_eq!(p.for_set(&set_at(50_000_000), &clock), Initial::Missing);
+        let Initial::Pose(a) = p.for_set(&set_at(120_000_000), &clock) else {
             panic!()
         };
         assert!((a.yaw_rad - std::f64::consts::FRAC_PI_2).abs() < 1e-12 && a.x_m == 1.0);
         assert_eq!(
-            p.for_set(&set_at(200_000_000)),
+            p.for_set(&set_at(200_000_000), &clock),
             Initial::Pose(Pose2::new(3.0, 4.0, 0.0))
         );
         assert_eq!(
-            p.for_set(&set_at(300_000_000)),
+            p.for_set(&set_at(300_000_000), &clock),
             Initial::Stale { age_ms: 100.0 }
         );
     }
@@ -270,6 +281,7 @@ mod tests {
 
     #[test]
     fn a_udp_stream_that_stops_goes_stale_and_bad_datagrams_are_ignored() {
+        let clock = ManualClock::default();
         let mut p = InitialPoses::open(&InitialPoseProfile::Udp {
             bind: "127.0.0.1:0".parse().unwrap(),
             max_age_ms: 100.0,
@@ -281,19 +293,28 @@ mod tests {
         let to = socket.local_addr().unwrap();
         let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
         let set = set_at(0);
-        assert_eq!(p.for_set(&set), Initial::Missing);
+        assert_eq!(p.for_set(&set, &clock), Initial::Missing);
         tx.send_to(br#"{"x": 5, "y": 6, "yaw_deg": 0}"#, to)
             .unwrap();
         tx.send_to(b"not json", to).unwrap();
         tx.send_to(br#"{"x": 1e999, "y": 6, "yaw_deg": 0}"#, to)
             .unwrap();
         std::thread::sleep(Duration::from_millis(20));
-        assert_eq!(p.for_set(&set), Initial::Pose(Pose2::new(5.0, 6.0, 0.0)));
+        assert_eq!(
+            p.for_set(&set, &clock),
+            Initial::Pose(Pose2::new(5.0, 6.0, 0.0))
+        );
         let InitialPoses::Udp { rejected, .. } = &p else {
             panic!()
         };
         assert_eq!(*rejected, 2);
-        std::thread::sleep(Duration::from_millis(150));
-        assert!(matches!(p.for_set(&set), Initial::Stale { age_ms } if age_ms >= 100.0));
+        // Its age is on the loop's clock: fresh up to max_age_ms, stale after.
+        clock.advance(Duration::from_millis(100));
+        assert_eq!(
+            p.for_set(&set, &clock),
+            Initial::Pose(Pose2::new(5.0, 6.0, 0.0))
+        );
+        clock.advance(Duration::from_millis(50));
+        assert_eq!(p.for_set(&set, &clock), Initial::Stale { age_ms: 150.0 });
     }
 }

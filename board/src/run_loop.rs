@@ -8,7 +8,7 @@ use std::borrow::Cow;
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Context;
 use bevloc_calib::Rig;
@@ -19,6 +19,7 @@ use bevloc_map::{BLOB_EXTENSION, CompiledMap, HdMap};
 use bevloc_runtime::Pose2;
 
 use crate::args::RunArgs;
+use crate::clock::{Pacer, SystemClock};
 use crate::inputs::{BadInput, load_map, load_rig};
 use crate::pose_in::{Initial, InitialPoses};
 use crate::pose_out::{Outcome, Sink, fault_record, pose_record};
@@ -90,11 +91,12 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
     let mut cov = [0.0; 36];
     let mut last: Option<Pose2> = None;
     let mut counts = Counts::default();
-    let mut next_at = Instant::now();
+    let clock = SystemClock::new();
+    let mut pacer = period.map(|p| Pacer::new(p, &clock));
     let mut i = 0u64;
     while !stop.load(Ordering::Relaxed) {
-        if let Some(period) = period {
-            pace(&mut next_at, period, &mut counts.overruns);
+        if let Some(pacer) = &mut pacer {
+            pacer.wait(&clock);
         }
         // A set that is not localized still gets its record: (outcome, age, why).
         let fault: Option<(Outcome, Option<f64>, Cow<'static, str>)> =
@@ -106,7 +108,7 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
                     log::error!("set {i}: {text}");
                     Some((Outcome::Error, None, text.into()))
                 }
-                Ok(true) => match poses.for_set(&set) {
+                Ok(true) => match poses.for_set(&set, &clock) {
                     Initial::Pose(initial) => match loc.step(&set, initial) {
                         Ok(est) => {
                             sink.send(&pose_record(&p.output, i, initial, &est, &mut cov))?;
@@ -156,7 +158,7 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
             "{why} after {i} sets ({} poses, {} faults, {} late, {} unsent); last pose x {:.3} m, y {:.3} m, yaw {:.3} deg",
             counts.poses,
             counts.faults,
-            counts.overruns,
+            pacer.as_ref().map_or(0, |p| p.overruns),
             sink.failed,
             p.x_m,
             p.y_m,
@@ -171,23 +173,6 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
 struct Counts {
     poses: u64,
     faults: u64,
-    /// Sets that started later than their period allowed (the step is slower than the rate).
-    overruns: u64,
-}
-
-/// Sleeps until the next period boundary; a late set starts at once and re-bases the clock
-/// (no burst of catch-up sets).
-fn pace(next_at: &mut Instant, period: Duration, overruns: &mut u64) {
-    let now = Instant::now();
-    if now < *next_at {
-        std::thread::sleep(*next_at - now);
-        *next_at += period;
-    } else {
-        if now > *next_at + period {
-            *overruns += 1;
-        }
-        *next_at = now + period;
-    }
 }
 
 /// The profile's map: a compiled `.bevmap` is loaded as is (the ECU's way: no XML parser, no
