@@ -128,11 +128,9 @@ struct Lane {
     trunk: TrunkRunner,
     /// (rig index, decoder, resizer) per camera of this lane.
     cams: Vec<(usize, Decoder, Resizer)>,
-    /// Per rig camera: its features from the last step, if it gave a usable frame.
-    features: [Option<TValue>; MAX_CAMS],
-    /// Per rig camera: why it gave no features in the last step (`None`: it gave some, or it
-    /// is not this lane's). Reported in the estimate, not only logged.
-    faults: [Option<CameraFault>; MAX_CAMS],
+    /// Per rig camera, the last step's outcome: its features, or why it gave none (reported
+    /// in the estimate, not only logged). `None`: not this lane's camera.
+    outcomes: [Option<Result<TValue, CameraFault>>; MAX_CAMS],
     preprocess_ms: f64,
     trunk_ms: f64,
 }
@@ -142,11 +140,11 @@ impl Lane {
         let (mut pre, mut trunk) = (0.0, 0.0);
         for (cam, dec, resizer) in &mut self.cams {
             let cam = *cam;
-            self.features[cam] = None;
-            self.faults[cam] = None;
+            // The last step's features go before this step's trunk runs.
+            self.outcomes[cam] = None;
             let slot = &set.slots[cam];
             if !slot.present {
-                self.faults[cam] = Some(CameraFault::NoFrame);
+                self.outcomes[cam] = Some(Err(CameraFault::NoFrame));
                 continue;
             }
             let t0 = Instant::now();
@@ -154,7 +152,7 @@ impl Lane {
                 Ok(rgb) => rgb,
                 Err(e) => {
                     log::warn!("{e}: camera left out of this set");
-                    self.faults[cam] = Some(CameraFault::Decode);
+                    self.outcomes[cam] = Some(Err(CameraFault::Decode));
                     continue;
                 }
             };
@@ -162,7 +160,7 @@ impl Lane {
                 Ok(i) => i,
                 Err(e) => {
                     log::error!("{e}");
-                    self.faults[cam] = Some(CameraFault::Inference);
+                    self.outcomes[cam] = Some(Err(CameraFault::Inference));
                     continue;
                 }
             };
@@ -171,17 +169,14 @@ impl Lane {
                     "camera {}: {e}: camera left out of this set",
                     slot.spec.camera
                 );
-                self.faults[cam] = Some(CameraFault::Resize);
+                self.outcomes[cam] = Some(Err(CameraFault::Resize));
                 continue;
             }
             let t1 = Instant::now();
-            match self.trunk.run() {
-                Ok(f) => self.features[cam] = Some(f),
-                Err(e) => {
-                    log::warn!("camera {}: {e}", slot.spec.camera);
-                    self.faults[cam] = Some(CameraFault::Inference);
-                }
-            }
+            self.outcomes[cam] = Some(self.trunk.run().map_err(|e| {
+                log::warn!("camera {}: {e}", slot.spec.camera);
+                CameraFault::Inference
+            }));
             pre += (t1 - t0).as_secs_f64();
             trunk += t1.elapsed().as_secs_f64();
         }
@@ -358,16 +353,14 @@ impl Localizer {
             Lane {
                 trunk: TrunkRunner::new(bundle)?,
                 cams: c0,
-                features: Default::default(),
-                faults: [None; MAX_CAMS],
+                outcomes: Default::default(),
                 preprocess_ms: 0.0,
                 trunk_ms: 0.0,
             },
             Lane {
                 trunk: TrunkRunner::new(bundle)?,
                 cams: c1,
-                features: Default::default(),
-                faults: [None; MAX_CAMS],
+                outcomes: Default::default(),
                 preprocess_ms: 0.0,
                 trunk_ms: 0.0,
             },
@@ -478,16 +471,18 @@ impl Localizer {
         let mut missing: heapless::Vec<u8, MAX_CAMS> = heapless::Vec::new();
         let mut faults: heapless::Vec<CameraFaultAt, MAX_CAMS> = heapless::Vec::new();
         for cam in 0..self.streams.len() {
-            let f = l0.features[cam].as_ref().or(l1.features[cam].as_ref());
-            let f = match f {
-                Some(f) => f.clone(),
-                None => {
+            // Each camera belongs to one lane; the other lane's slot is `None`.
+            let outcome = l0.outcomes[cam].as_ref().or(l1.outcomes[cam].as_ref());
+            let f = match outcome {
+                Some(Ok(f)) => f.clone(),
+                other => {
                     // Capacity MAX_CAMS >= the camera count, checked at setup.
                     let _ = missing.push(cam as u8);
-                    // Each camera belongs to one lane; the other lane's slot is `None`.
-                    let fault = l0.faults[cam]
-                        .or(l1.faults[cam])
-                        .unwrap_or(CameraFault::NoFrame);
+                    // `None` would be a camera of no lane (setup gives each one a lane).
+                    let fault = match other {
+                        Some(Err(fault)) => *fault,
+                        _ => CameraFault::NoFrame,
+                    };
                     let _ = faults.push(CameraFaultAt {
                         camera: cam as u8,
                         fault,

@@ -21,14 +21,9 @@ pub fn pose2(p: &Isometry2<f64>) -> Pose2 {
     Pose2::new(p.translation.x, p.translation.y, p.rotation.angle())
 }
 
-/// A relative pose `[dx m, dy m, dyaw rad]` (the network's delta) as an isometry.
-fn delta_isometry(d: [f64; 3]) -> Isometry2<f64> {
-    Isometry2::new(Vector2::new(d[0], d[1]), d[2])
-}
-
 /// `initial ⊕ delta`: the refined pose.
 pub fn refine(world_from_init: &Isometry2<f64>, init_from_true: [f64; 3]) -> Isometry2<f64> {
-    world_from_init * delta_isometry(init_from_true)
+    world_from_init * isometry(Pose2::from_array(init_from_true))
 }
 
 /// `truth⁻¹ ∘ estimate`: where `estimate` lies in the vehicle frame of `truth`, as
