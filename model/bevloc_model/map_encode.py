@@ -5,13 +5,13 @@ A training shard stores, per sample, the local map around the TRUE pose in a box
 the data loader draws a fresh initial-pose deviation and calls `reframe_and_encode`, which
 mirrors, in numpy only (no torch):
 
-- `runtime/map/src/query/reframe.rs`, `LocalMap::reframe`: the points move into the initial
+- `runtime/map-core/src/query/reframe.rs`, `LocalMap::reframe`: the points move into the initial
   vehicle frame (f64) and are clipped to the range with the query's own rules from
-  `runtime/map/src/query.rs`: `transform_fn`, `clip_piece` (points, rings walked from their
+  `runtime/map-core/src/query.rs`: `transform_fn`, `clip_piece` (points, rings walked from their
   first vertex outside the box, chains), `clip_chain`, `clip_segment` (Liang-Barsky on the
   closed box, f64), `RunWriter` (cast to f32, consecutive duplicates merged, a chain run of one
   point dropped) and `ElementSink` (element order kept, an element with no run left out);
-- `runtime/map/src/encode.rs`, `encode`: tiers, the sort key (tier, floor(distance / 1 cm), id,
+- `runtime/map-core/src/encode.rs`, `encode`: tiers, the sort key (tier, floor(distance / 1 cm), id,
   index), `next_kept` simplification (5 cm), `run_vectors` resampling (<= 1 m), `TensorWriter`
   slots (32 x 128, splitting into the next slot), flags and masks, all in f32 as there;
 - `LocalMap::has_longitudinal_cue` (`has_cue`).
@@ -25,7 +25,7 @@ Convention: `delta_init` = the initial pose in the true vehicle frame (dx forwar
 dyaw CCW radians), `world_from_init = world_from_true * delta_init`; the re-frame takes
 `init_from_true = delta_init^-1` as (x, y, yaw) (`init_from_true_of`).
 
-Ragged layout of one local map (`runtime/map/src/query/ragged.rs`):
+Ragged layout of one local map (`runtime/map-core/src/query/ragged.rs`):
 - `elements`: int64 [E, 6] = (id, class 0..4 boundary/divider/stop_line/crossing/pole,
   shape 0 point / 1 polyline / 2 polygon, dash 0 solid / 1 mapped / 2 unmapped, first_run,
   run_count), `first_run` indexing `runs`;

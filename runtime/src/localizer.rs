@@ -1,7 +1,8 @@
 //! One step: a frame set and an initial pose in, the refined pose out.
 //!
 //! Everything a step touches is allocated in [`Localizer::new`]: decoders, resizers, the
-//! trunk's input tensors, the local map and map tensor, the head's inputs. The per-camera work
+//! trunk's input tensors, the local map, the head's inputs (the map encoder writes its
+//! tensors there in place). The per-camera work
 //! (decode, crop and resize, trunk) is split over two lanes, the second on a persistent helper
 //! thread; in the head, the same helper runs the map branch while this thread runs the view
 //! graph, the view fusion and the BEV branch (`bevloc_infer::HeadRunner`). The only heap
@@ -13,7 +14,10 @@ use bevloc_calib::{Rig, WarpSpec, warp_tables};
 use bevloc_capture::{CaptureError, Decoder, FrameSet, MAX_CAMS, StreamSpec};
 use bevloc_core::ErrorKind;
 use bevloc_infer::{Bundle, HeadRunner, HeadTables, InferError, TValue, TrunkRunner};
-use bevloc_map::{BevRange, CompiledMap, HdMap, LocalMap, MapTensor, QueryError, encode};
+use bevloc_map_core::encode::{DATA_SHAPE, ELEMENT_MASK_SHAPE, VECTOR_MASK_SHAPE};
+use bevloc_map_core::{
+    BevRange, CompiledMap, HdMap, LocalMap, MapTensorMut, QueryError, encode_into,
+};
 use bevloc_preprocess::Resizer;
 
 use crate::pose::{
@@ -61,7 +65,7 @@ pub enum SetupError {
     #[error(transparent)]
     Calib(#[from] bevloc_calib::CalibError),
     #[error(transparent)]
-    Map(#[from] bevloc_map::CompileError),
+    Map(#[from] bevloc_map_core::CompileError),
     #[error(transparent)]
     Bundle(#[from] bevloc_infer::BundleError),
     #[error(transparent)]
@@ -195,7 +199,6 @@ pub struct Localizer {
     map: CompiledMap,
     range: BevRange,
     local: Box<LocalMap>,
-    tensor: Box<MapTensor>,
     options: LocalizerOptions,
     variant: String,
 }
@@ -325,24 +328,22 @@ impl Localizer {
                 coverage: &tables.coverage,
             },
         )?;
-        let tensor = MapTensor::new_boxed();
-        {
-            let flat = tensor.as_flat();
-            let want = [
-                ("map", flat.data.len()),
-                ("element_mask", flat.element_mask.len()),
-                ("vector_mask", flat.vector_mask.len()),
-            ];
-            for (name, len) in want {
-                let got = bundle.head_input(name).map_or(0, |t| t.len());
-                if got != len {
-                    return Err(SetupError::Model {
-                        model: m.model.clone(),
-                        reason: format!(
-                            "head input {name} has {got} values, the map encoder writes {len}"
-                        ),
-                    });
-                }
+        // The encoder writes the head's map inputs in place (encode_into), so their sizes must
+        // be the encoder's layout.
+        let want = [
+            ("map", DATA_SHAPE.iter().product::<usize>()),
+            ("element_mask", ELEMENT_MASK_SHAPE.iter().product()),
+            ("vector_mask", VECTOR_MASK_SHAPE.iter().product()),
+        ];
+        for (name, len) in want {
+            let got = bundle.head_input(name).map_or(0, |t| t.len());
+            if got != len {
+                return Err(SetupError::Model {
+                    model: m.model.clone(),
+                    reason: format!(
+                        "head input {name} has {got} values, the map encoder writes {len}"
+                    ),
+                });
             }
         }
         let zero_feature = TValue::from_const(std::sync::Arc::new(zero_features(
@@ -379,7 +380,6 @@ impl Localizer {
             map,
             range: bev_range(bundle),
             local: LocalMap::new_boxed(),
-            tensor,
             options,
             variant: m.variant.clone(),
         })
@@ -428,15 +428,17 @@ impl Localizer {
         // Map first: a NaN or off-map initial pose is refused before any inference.
         let t_map = Instant::now();
         self.map.query(initial, &self.range, &mut self.local)?;
-        encode(&self.local, &self.range, &mut self.tensor);
-        let map_elements = self.local.len() as u32;
         {
-            let flat = self.tensor.as_flat();
             let inputs = self.head.map_inputs_mut()?;
-            inputs.map.copy_from_slice(flat.data);
-            inputs.element_mask.copy_from_slice(flat.element_mask);
-            inputs.vector_mask.copy_from_slice(flat.vector_mask);
+            // Sizes checked in new(): a mismatch here is a bug, not input.
+            let view = MapTensorMut::from_flat(inputs.map, inputs.element_mask, inputs.vector_mask)
+                .ok_or_else(|| InferError::Run {
+                    graph: "head",
+                    reason: "the map inputs are not the encoder's layout".into(),
+                })?;
+            encode_into(&self.local, &self.range, view);
         }
+        let map_elements = self.local.len() as u32;
         let map_ms = t_map.elapsed().as_secs_f64() * 1e3;
         let p0 = pose2(initial);
         let mut latency = Latency {

@@ -45,7 +45,7 @@ from torch import nn
 from ..config import ModelConfig
 
 RASTER_CHANNELS = 5  # boundary, divider, stop line + crossing, pole, real line ends
-# Map tensor attributes (runtime/map/src/encode.rs): 0..3 start/end x, y normalised to the
+# Map tensor attributes (runtime/map-core/src/encode.rs): 0..3 start/end x, y normalised to the
 # BEV box, 4 shape / 2, 5 class / 4, 6 start is real, 7 end is real.
 CLASS_SCALE = 4.0
 

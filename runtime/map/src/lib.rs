@@ -1,17 +1,19 @@
-//! Lanelet2 HD maps for bevloc.
+//! Lanelet2 HD maps for bevloc, on a host.
 //!
 //! The chain is: [`osm`] parses a Lanelet2 `.osm` file, [`projection`] takes lat/lon to a local
 //! metric frame, and [`build`] turns the ways into the typed [`MapElement`]s of an [`HdMap`].
 //! [`dash_fill`] gives the simulator's training-world variant of a map (unmapped dashes mapped
-//! at the phase they are painted at). [`compiled`] packs the map with a spatial index;
-//! [`query`] returns the elements around a pose in the vehicle frame with fixed capacity;
-//! [`encode`] writes them into the model's fixed tensor.
+//! at the phase they are painted at); [`stats`] counts what a map holds.
+//!
+//! What the ECU needs of a map lives in `bevloc-map-core` (`no_std` + `alloc`), re-exported
+//! here under the same module names: [`compiled`] packs the map with a spatial index and
+//! [`blob`] stores it as a checked file; [`query`] returns the elements around a pose in the
+//! vehicle frame with fixed capacity; [`encode`] writes them into the model's fixed tensor.
 //!
 //! Frames: the map frame is local metric, x east, y north, z up (UTM axes, shifted to an
 //! origin). The vehicle frame is ISO 8855 (x forward, y left, z up); yaw is counter-clockwise
 //! from map x, in radians.
 
-pub mod element;
 pub mod error;
 
 // Loading: osm -> projection -> build -> stats.
@@ -21,28 +23,12 @@ pub mod osm;
 pub mod projection;
 pub mod stats;
 
-// Runtime side: compiled map, query, encoding.
-pub mod blob;
-pub mod compiled;
-pub mod encode;
-pub mod query;
+// Runtime side: everything bevloc-map-core exports (its modules and their re-exports).
+pub use bevloc_map_core::*;
 
-pub use element::{
-    BoundaryKind, DashPhase, ElementClass, HdMap, Lanelet, LaneletKind, MapElement, MapOrigin,
-    Shape,
-};
 pub use error::MapError;
 // Re-exports of the loading side:
 pub use build::{LoadOptions, build_map, load_map};
 pub use dash_fill::{DashPattern, with_unmapped_dashes_mapped};
 pub use projection::OriginOverride;
 pub use stats::{MapStats, map_stats};
-
-// Re-exports of the runtime side:
-pub use blob::{BLOB_EXTENSION, BLOB_FORMAT_VERSION, BlobError};
-pub use compiled::{CompileError, CompiledElement, CompiledMap, Extent};
-pub use encode::{ATTRS, EncodeStats, MAX_ELEMENTS, MAX_VECTORS, MapTensor, MapTensorFlat, encode};
-pub use query::{
-    BevRange, LocalElement, LocalMap, LocalRun, MARGIN_PAD_M, MAX_QUERY_ELEMENTS, MAX_QUERY_POINTS,
-    MAX_QUERY_RUNS, QueryError, QueryStats, RaggedError, RaggedLocalMap, RunSpec, margin_range,
-};

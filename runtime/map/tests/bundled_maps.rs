@@ -183,3 +183,30 @@ fn off_map_pose_is_an_error_on_a_real_map() {
     let near = Isometry2::new(Vector2::new(e.max_x_m + 40.0, e.max_y_m), 0.0);
     assert!(compiled.query(&near, &BevRange::PAPER, &mut local).is_ok());
 }
+
+/// The bundled Tokyo map through the compiled map file: saved, loaded, equal, and queried the
+/// same at every lanelet pose (the ECU loads this file instead of the `.osm`).
+#[test]
+fn tokyo_round_trips_through_the_compiled_map_file() {
+    let map = load_map(
+        &bundled("tokyo_tier4/lanelet2_map.osm"),
+        &LoadOptions::default(),
+    )
+    .unwrap();
+    let compiled = CompiledMap::from_map(&map).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("tokyo.bevmap");
+    compiled.save(&file).unwrap();
+    let back = CompiledMap::load(&file).unwrap();
+    assert_eq!(back, compiled);
+    let (mut a, mut b) = (LocalMap::new_boxed(), LocalMap::new_boxed());
+    let mut queried = 0;
+    for pose in lanelet_poses(&map).iter().step_by(7) {
+        let sa = compiled.query(pose, &BevRange::PAPER, &mut a);
+        let sb = back.query(pose, &BevRange::PAPER, &mut b);
+        assert_eq!(format!("{sa:?}"), format!("{sb:?}"));
+        assert_eq!(format!("{a:?}"), format!("{b:?}"));
+        queried += usize::from(sa.is_ok());
+    }
+    assert!(queried > 10, "only {queried} poses were on the map");
+}

@@ -8,6 +8,9 @@
 //!   `first_point` indexing `points`;
 //! - `points`: `[P][2]` f32 = vehicle-frame x forward, y left, metres.
 
+use alloc::boxed::Box;
+use alloc::vec::Vec;
+
 use super::{LocalMap, QueryError, RunSpec};
 use crate::element::{DashPhase, ElementClass, Shape};
 use bevloc_core::ErrorKind;
@@ -67,7 +70,7 @@ fn checked_range(
     first: i64,
     count: i64,
     len: usize,
-) -> Result<std::ops::Range<usize>, RaggedError> {
+) -> Result<core::ops::Range<usize>, RaggedError> {
     let oob = RaggedError::OutOfBounds {
         array,
         row,

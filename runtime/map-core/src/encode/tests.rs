@@ -9,6 +9,8 @@ use nalgebra::{Isometry2, Point2, Vector2};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
+use std::prelude::rust_2024::*;
+use std::vec;
 
 fn run(points: &[[f32; 2]], start_is_real: bool, end_is_real: bool) -> RunSpec<'_> {
     RunSpec {
@@ -585,4 +587,33 @@ fn perturbed_pose_shifts_the_encoding() {
             }
         }
     }
+}
+
+/// Encoding into borrowed flat buffers (as the localizer does, into the head's inputs) writes
+/// exactly what encoding into a MapTensor writes, over stale contents; buffers of another
+/// layout are refused.
+#[test]
+fn encode_into_flat_buffers_equals_encode() {
+    let mut t = MapTensor::new_boxed();
+    let stats = encode(&three_elements(), &BevRange::PAPER, &mut t);
+    let n_data: usize = DATA_SHAPE.iter().product();
+    let (mut data, mut em, mut vm) = (
+        vec![7.0f32; n_data],
+        vec![7.0f32; MAX_ELEMENTS],
+        vec![7.0f32; MAX_ELEMENTS * MAX_VECTORS],
+    );
+    let view = MapTensorMut::from_flat(&mut data, &mut em, &mut vm).unwrap();
+    assert_eq!(
+        encode_into(&three_elements(), &BevRange::PAPER, view),
+        stats
+    );
+    let flat = t.as_flat();
+    assert_eq!(
+        (&data[..], &em[..], &vm[..]),
+        (flat.data, flat.element_mask, flat.vector_mask)
+    );
+    assert!(MapTensorMut::from_flat(&mut data[1..], &mut em, &mut vm).is_none());
+    assert!(MapTensorMut::from_flat(&mut data, &mut em[1..], &mut vm).is_none());
+    let mut short = vec![0.0f32; MAX_ELEMENTS * MAX_VECTORS - MAX_VECTORS];
+    assert!(MapTensorMut::from_flat(&mut data, &mut em, &mut short).is_none());
 }

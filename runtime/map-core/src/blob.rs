@@ -22,7 +22,12 @@
 //! [`CompiledMap::from_bytes`] checks the header, the checksum and every index before it
 //! hands out a map, so a query on a loaded map cannot index out of bounds.
 
-use std::path::{Path, PathBuf};
+use alloc::borrow::ToOwned;
+use alloc::format;
+use alloc::string::String;
+use alloc::vec::Vec;
+#[cfg(feature = "std")]
+use std::path::Path;
 
 use bevloc_core::ErrorKind;
 use sha2::{Digest, Sha256};
@@ -42,31 +47,32 @@ const HEADER_LEN: usize = 8 + 4 + 8 + 32;
 /// Why a compiled map file cannot be used. Every variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum BlobError {
+    #[cfg(feature = "std")]
     #[error("{path}: cannot read: {source}")]
     Io {
-        path: PathBuf,
+        path: String,
         #[source]
         source: std::io::Error,
     },
     #[error("{path}: not a bevloc compiled map (it does not start with BEVLOCMP)")]
-    NotABlob { path: PathBuf },
+    NotABlob { path: String },
     #[error(
         "{path}: compiled map format {found}, this runtime reads format {BLOB_FORMAT_VERSION}: \
          compile it again with `bevloc-host map --map MAP.osm --compile {path}`"
     )]
-    Version { path: PathBuf, found: u32 },
+    Version { path: String, found: u32 },
     #[error("{path}: truncated: {what} needs {need} bytes, {left} are left")]
     Truncated {
-        path: PathBuf,
+        path: String,
         what: &'static str,
         need: u64,
         left: u64,
     },
     #[error("{path}: the payload's SHA-256 is not the header's: the file is corrupt")]
-    Checksum { path: PathBuf },
+    Checksum { path: String },
     #[error("{path}: field `{field}`: {reason}")]
     Field {
-        path: PathBuf,
+        path: String,
         field: String,
         reason: String,
     },
@@ -77,8 +83,9 @@ impl BlobError {
     /// caller's input.
     pub fn kind(&self) -> ErrorKind {
         match self {
-            BlobError::Io { .. }
-            | BlobError::NotABlob { .. }
+            #[cfg(feature = "std")]
+            BlobError::Io { .. } => ErrorKind::Input,
+            BlobError::NotABlob { .. }
             | BlobError::Version { .. }
             | BlobError::Truncated { .. }
             | BlobError::Checksum { .. }
@@ -167,14 +174,14 @@ impl Writer {
 /// Reads little-endian values off the payload, naming what ran short.
 struct Reader<'a> {
     bytes: &'a [u8],
-    path: &'a Path,
+    path: &'a str,
 }
 
 impl<'a> Reader<'a> {
     fn take(&mut self, n: usize, what: &'static str) -> Result<&'a [u8], BlobError> {
         if self.bytes.len() < n {
             return Err(BlobError::Truncated {
-                path: self.path.to_path_buf(),
+                path: self.path.into(),
                 what,
                 need: n as u64,
                 left: self.bytes.len() as u64,
@@ -208,7 +215,7 @@ impl<'a> Reader<'a> {
         let need = n.saturating_mul(record_len);
         if need > self.bytes.len() {
             return Err(BlobError::Truncated {
-                path: self.path.to_path_buf(),
+                path: self.path.into(),
                 what,
                 need: need as u64,
                 left: self.bytes.len() as u64,
@@ -272,21 +279,25 @@ impl CompiledMap {
     }
 
     /// Writes [`CompiledMap::to_bytes`] to `path`.
+    #[cfg(feature = "std")]
     pub fn save(&self, path: &Path) -> std::io::Result<()> {
         std::fs::write(path, self.to_bytes())
     }
 
     /// Reads a compiled map file.
+    #[cfg(feature = "std")]
     pub fn load(path: &Path) -> Result<CompiledMap, BlobError> {
+        let name = alloc::string::ToString::to_string(&path.display());
         let bytes = std::fs::read(path).map_err(|source| BlobError::Io {
-            path: path.to_path_buf(),
+            path: name.clone(),
             source,
         })?;
-        CompiledMap::from_bytes(&bytes, path)
+        CompiledMap::from_bytes(&bytes, &name)
     }
 
-    /// Parses and checks a compiled map file's bytes; `path` names it in errors.
-    pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<CompiledMap, BlobError> {
+    /// Parses and checks a compiled map file's bytes; `path` names where they came from (the
+    /// file, on a host) in errors.
+    pub fn from_bytes(bytes: &[u8], path: &str) -> Result<CompiledMap, BlobError> {
         let mut r = Reader { bytes, path };
         let magic: [u8; 8] = r
             .array("the magic")
@@ -324,9 +335,9 @@ impl CompiledMap {
     }
 }
 
-fn field(path: &Path, field: &str, reason: String) -> BlobError {
+fn field(path: &str, field: &str, reason: String) -> BlobError {
     BlobError::Field {
-        path: path.to_path_buf(),
+        path: path.into(),
         field: field.to_owned(),
         reason,
     }
@@ -335,7 +346,7 @@ fn field(path: &Path, field: &str, reason: String) -> BlobError {
 fn parse_payload(r: &mut Reader<'_>) -> Result<CompiledMap, BlobError> {
     let path = r.path;
     let n = r.count("name", 1)?;
-    let name = std::str::from_utf8(r.take(n, "name")?)
+    let name = core::str::from_utf8(r.take(n, "name")?)
         .map_err(|e| field(path, "name", format!("not UTF-8: {e}")))?
         .to_owned();
     let extent = Extent {
@@ -429,7 +440,7 @@ fn parse_payload(r: &mut Reader<'_>) -> Result<CompiledMap, BlobError> {
 }
 
 /// Every index in range and every number finite: what a query relies on.
-fn check(m: &CompiledMap, path: &Path) -> Result<(), BlobError> {
+fn check(m: &CompiledMap, path: &str) -> Result<(), BlobError> {
     let e = &m.extent;
     if ![e.min_x_m, e.min_y_m, e.max_x_m, e.max_y_m]
         .iter()
@@ -547,12 +558,57 @@ fn check(m: &CompiledMap, path: &Path) -> Result<(), BlobError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{BevRange, LoadOptions, LocalMap, load_map};
+    use crate::compiled::test_support::{element, map};
+    use crate::{BevRange, LocalMap};
+    use alloc::string::ToString;
     use nalgebra::{Isometry2, Vector2};
+    use std::format;
+    use std::prelude::rust_2024::*;
 
-    fn tokyo() -> CompiledMap {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("maps/tokyo_tier4/lanelet2_map.osm");
-        CompiledMap::from_map(&load_map(&path, &LoadOptions::default()).unwrap()).unwrap()
+    /// A street grid with every class and shape, so every table of the file has rows. (The
+    /// bundled Tokyo map round-trips in bevloc-map's tests/bundled_maps.rs.)
+    fn fixture() -> CompiledMap {
+        let mut elements = Vec::new();
+        for k in 0..6 {
+            let y = f64::from(k) * 12.0;
+            elements.push(element(
+                10 + i64::from(k),
+                ElementClass::Boundary,
+                Shape::Polyline,
+                &[&[[0.0, y], [60.0, y + 1.0], [120.0, y]]],
+            ));
+            let mut divider = element(
+                20 + i64::from(k),
+                ElementClass::Divider,
+                Shape::Polyline,
+                &[
+                    &[[0.0, y + 6.0], [3.0, y + 6.0]],
+                    &[[9.0, y + 6.0], [12.0, y + 6.0]],
+                ],
+            );
+            divider.dash = DashPhase::Mapped;
+            divider.ends_are_real = true;
+            elements.push(divider);
+            elements.push(element(
+                30 + i64::from(k),
+                ElementClass::StopLine,
+                Shape::Polyline,
+                &[&[[40.0, y + 1.0], [40.0, y + 5.0]]],
+            ));
+            elements.push(element(
+                40 + i64::from(k),
+                ElementClass::Crossing,
+                Shape::Polygon,
+                &[&[[50.0, y], [54.0, y], [54.0, y + 6.0], [50.0, y + 6.0]]],
+            ));
+            elements.push(element(
+                50 + i64::from(k),
+                ElementClass::Pole,
+                Shape::Point,
+                &[&[[70.0, y + 7.0]]],
+            ));
+        }
+        CompiledMap::from_map(&map(elements)).unwrap()
     }
 
     const P: &str = "t.bevmap";
@@ -565,9 +621,9 @@ mod tests {
 
     #[test]
     fn a_compiled_map_round_trips_and_queries_the_same() {
-        let m = tokyo();
+        let m = fixture();
         let bytes = m.to_bytes();
-        let back = CompiledMap::from_bytes(&bytes, Path::new(P)).unwrap();
+        let back = CompiledMap::from_bytes(&bytes, P).unwrap();
         assert_eq!(back, m);
         let e = m.extent();
         let pose = Isometry2::new(
@@ -585,8 +641,8 @@ mod tests {
 
     #[test]
     fn damaged_files_are_refused_naming_what_is_wrong() {
-        let good = tokyo().to_bytes();
-        let err = |b: &[u8]| CompiledMap::from_bytes(b, Path::new(P)).unwrap_err();
+        let good = fixture().to_bytes();
+        let err = |b: &[u8]| CompiledMap::from_bytes(b, P).unwrap_err();
         assert!(matches!(err(b"<?xml version"), BlobError::NotABlob { .. }));
         let mut b = good.clone();
         b[8] = 9;
@@ -612,14 +668,14 @@ mod tests {
 
     #[test]
     fn indices_out_of_range_are_refused() {
-        let mut m = tokyo();
+        let mut m = fixture();
         let n = m.parts.len() as u32;
         m.grid.cell_parts[0] = n;
-        let e = CompiledMap::from_bytes(&m.to_bytes(), Path::new(P)).unwrap_err();
+        let e = CompiledMap::from_bytes(&m.to_bytes(), P).unwrap_err();
         assert!(e.to_string().contains("grid.cell_parts[0]"), "{e}");
-        let mut m = tokyo();
+        let mut m = fixture();
         m.parts[0].point_count = u32::MAX;
-        let e = CompiledMap::from_bytes(&m.to_bytes(), Path::new(P)).unwrap_err();
+        let e = CompiledMap::from_bytes(&m.to_bytes(), P).unwrap_err();
         assert!(e.to_string().contains("parts[0]"), "{e}");
     }
 }

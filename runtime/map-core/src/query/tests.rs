@@ -6,6 +6,8 @@ use crate::element::MapElement;
 use nalgebra::{Isometry2, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::prelude::rust_2024::*;
+use std::vec;
 
 type Runs = Vec<(Vec<[f32; 2]>, bool, bool)>;
 

@@ -14,6 +14,7 @@
 //! The Python mirror of [`LocalMap::reframe`] followed by [`crate::encode`] is
 //! `model/bevloc_model/map_encode.py` (`reframe_and_encode`).
 
+use crate::math;
 use nalgebra::Isometry2;
 
 use super::{
@@ -49,10 +50,10 @@ pub fn margin_range(range: &BevRange, max_dx_m: f64, max_dy_m: f64, max_dyaw_rad
         };
     }
     // Beyond half a turn every direction is reached.
-    let a = a.min(std::f64::consts::PI);
+    let a = a.min(core::f64::consts::PI);
     let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
     let mut include = |x: f64, y: f64, psi: f64| {
-        let (s, c) = psi.sin_cos();
+        let (s, c) = math::sin_cos(psi);
         let p = [c * x - s * y, s * x + c * y];
         for k in 0..2 {
             lo[k] = lo[k].min(p[k]);
@@ -68,9 +69,9 @@ pub fn margin_range(range: &BevRange, max_dx_m: f64, max_dy_m: f64, max_dyaw_rad
         include(x, y, -a);
         include(x, y, a);
         // A rotated corner's x or y is extreme where its direction crosses an axis.
-        let phi = y.atan2(x);
+        let phi = math::atan2(y, x);
         for k in -4..=4 {
-            let psi = f64::from(k) * std::f64::consts::FRAC_PI_2 - phi;
+            let psi = f64::from(k) * core::f64::consts::FRAC_PI_2 - phi;
             if psi.abs() <= a {
                 include(x, y, psi);
             }

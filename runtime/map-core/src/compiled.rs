@@ -11,7 +11,13 @@
 //! touch (each segment is cut into pieces no longer than a cell and each piece's bounding box is
 //! rasterised), so the list is a superset of the true cells and a query never misses a part.
 
+use alloc::borrow::ToOwned;
+use alloc::string::String;
+use alloc::vec;
+use alloc::vec::Vec;
+
 use crate::element::{DashPhase, ElementClass, HdMap, Shape};
+use crate::math;
 use bevloc_core::ErrorKind;
 
 /// Grid cell size used by [`CompiledMap::from_map`]: the 60 m x 30 m query box then touches at
@@ -66,7 +72,7 @@ impl Extent {
     pub fn distance_outside_m(&self, x_m: f64, y_m: f64) -> f64 {
         let dx = (self.min_x_m - x_m).max(x_m - self.max_x_m).max(0.0);
         let dy = (self.min_y_m - y_m).max(y_m - self.max_y_m).max(0.0);
-        dx.hypot(dy)
+        math::hypot(dx, dy)
     }
 }
 
@@ -111,7 +117,7 @@ impl Grid {
     /// Column (or row) of a coordinate, clamped into the grid; `None` when it is before the
     /// first or after the last cell (the caller clamps ranges, so it only needs both ends).
     fn cell_coord(origin: f64, cell: f64, count: u32, v: f64) -> i64 {
-        let c = ((v - origin) / cell).floor();
+        let c = math::floor((v - origin) / cell);
         // Saturating float -> int cast; clamp to a range wider than the grid keeps the sign.
         c.clamp(-1.0, f64::from(count)) as i64
     }
@@ -328,8 +334,8 @@ fn build_grid(
         DEFAULT_CELL_SIZE_M
     };
     let dims = |cell: f64| {
-        let cols = ((extent.max_x_m - extent.min_x_m) / cell).floor() + 1.0;
-        let rows = ((extent.max_y_m - extent.min_y_m) / cell).floor() + 1.0;
+        let cols = math::floor((extent.max_x_m - extent.min_x_m) / cell) + 1.0;
+        let rows = math::floor((extent.max_y_m - extent.min_y_m) / cell) + 1.0;
         (cols, rows)
     };
     let (mut cols, mut rows) = dims(cell);
@@ -377,8 +383,8 @@ fn build_grid(
         let closing = closed.then(|| (pts[pts.len() - 1], pts[0]));
         for (a, b) in pts.windows(2).map(|w| (w[0], w[1])).chain(closing) {
             // Cut long segments so that each piece's bounding box stays near the segment.
-            let len = (b[0] - a[0]).hypot(b[1] - a[1]);
-            let pieces = (len / cell).ceil().max(1.0) as usize;
+            let len = math::hypot(b[0] - a[0], b[1] - a[1]);
+            let pieces = math::ceil(len / cell).max(1.0) as usize;
             for k in 0..pieces {
                 let t0 = k as f64 / pieces as f64;
                 let t1 = (k + 1) as f64 / pieces as f64;
@@ -408,6 +414,7 @@ fn build_grid(
 pub(crate) mod test_support {
     use crate::element::{DashPhase, ElementClass, HdMap, MapElement, Shape};
     use nalgebra::Point2;
+    use std::prelude::rust_2024::*;
 
     pub(crate) fn element(
         id: i64,
@@ -441,6 +448,8 @@ mod tests {
     use super::test_support::{element, map};
     use super::*;
     use nalgebra::Point2;
+    use std::prelude::rust_2024::*;
+    use std::vec;
 
     fn sample() -> HdMap {
         map(vec![

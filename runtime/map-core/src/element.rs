@@ -1,5 +1,8 @@
 //! The typed contents of an HD map, in the local metric map frame.
 
+use alloc::string::String;
+use alloc::vec::Vec;
+
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 

@@ -44,6 +44,10 @@
 //! elements of the tensor. When the last slot fills in the middle of an element, the rest of
 //! its vectors are dropped and counted. Everything left out is counted in [`EncodeStats`].
 
+use alloc::boxed::Box;
+use alloc::vec::Vec;
+
+use crate::math;
 use heapless::Vec as HVec;
 
 use crate::element::{ElementClass, Shape};
@@ -135,9 +139,50 @@ pub struct MapTensorFlat<'a> {
     pub vector_mask: &'a [f32],
 }
 
-impl std::fmt::Debug for MapTensor {
+/// The three tensors as mutable views into someone else's buffers: the encoder writes the
+/// head's input tensors in place through this, with no copy per step.
+#[derive(Debug)]
+pub struct MapTensorMut<'a> {
+    pub data: &'a mut [[[f32; ATTRS]; MAX_VECTORS]; MAX_ELEMENTS],
+    pub element_mask: &'a mut [f32; MAX_ELEMENTS],
+    pub vector_mask: &'a mut [[f32; MAX_VECTORS]; MAX_ELEMENTS],
+}
+
+impl<'a> MapTensorMut<'a> {
+    /// Views flat C-order buffers (an engine's input tensors) as the map tensor; `None` when a
+    /// length is not the layout's ([`DATA_SHAPE`], [`ELEMENT_MASK_SHAPE`], [`VECTOR_MASK_SHAPE`]).
+    pub fn from_flat(
+        data: &'a mut [f32],
+        element_mask: &'a mut [f32],
+        vector_mask: &'a mut [f32],
+    ) -> Option<Self> {
+        let (data, []) = data.as_chunks_mut::<ATTRS>() else {
+            return None;
+        };
+        let (data, []) = data.as_chunks_mut::<MAX_VECTORS>() else {
+            return None;
+        };
+        let (vector_mask, []) = vector_mask.as_chunks_mut::<MAX_VECTORS>() else {
+            return None;
+        };
+        Some(Self {
+            data: data.try_into().ok()?,
+            element_mask: element_mask.try_into().ok()?,
+            vector_mask: vector_mask.try_into().ok()?,
+        })
+    }
+
+    /// Resets to all zeros.
+    pub fn clear(&mut self) {
+        self.data.as_flattened_mut().as_flattened_mut().fill(0.0);
+        self.element_mask.fill(0.0);
+        self.vector_mask.as_flattened_mut().fill(0.0);
+    }
+}
+
+impl core::fmt::Debug for MapTensor {
     /// A summary: the full tensor is 36 Ki floats.
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         let vectors: Vec<usize> = (0..MAX_ELEMENTS)
             .map(|e| self.vector_count(e))
             .filter(|&n| n > 0)
@@ -171,9 +216,16 @@ impl MapTensor {
 
     /// Resets to all zeros.
     pub fn clear(&mut self) {
-        self.data.as_flattened_mut().as_flattened_mut().fill(0.0);
-        self.element_mask.fill(0.0);
-        self.vector_mask.as_flattened_mut().fill(0.0);
+        self.view_mut().clear();
+    }
+
+    /// The tensor as the encoder's mutable view.
+    pub fn view_mut(&mut self) -> MapTensorMut<'_> {
+        MapTensorMut {
+            data: &mut self.data,
+            element_mask: &mut self.element_mask,
+            vector_mask: &mut self.vector_mask,
+        }
     }
 
     /// Flat C-order views of the three tensors.
@@ -236,6 +288,12 @@ struct Key {
 
 /// Writes `local` into `out` (cleared first), normalizing by `range`. Allocates nothing.
 pub fn encode(local: &LocalMap, range: &BevRange, out: &mut MapTensor) -> EncodeStats {
+    encode_into(local, range, out.view_mut())
+}
+
+/// [`encode`] into borrowed buffers (the head's input tensors, through
+/// [`MapTensorMut::from_flat`]). Allocates nothing.
+pub fn encode_into(local: &LocalMap, range: &BevRange, mut out: MapTensorMut<'_>) -> EncodeStats {
     out.clear();
     let mut stats = EncodeStats {
         elements_in: local.len() as u32,
@@ -268,7 +326,7 @@ pub fn encode(local: &LocalMap, range: &BevRange, out: &mut MapTensor) -> Encode
         // A LocalMap never holds more than MAX_QUERY_ELEMENTS elements.
         let _ = keys.push(Key {
             tier: if cue { 0 } else { 1 },
-            distance_steps: (distance_m / DISTANCE_KEY_STEP_M).floor() as i64,
+            distance_steps: math::floorf(distance_m / DISTANCE_KEY_STEP_M) as i64,
             id: e.id,
             index: index as u32,
         });
@@ -342,7 +400,7 @@ struct Tally {
 
 /// Writes the vectors of one element after another, moving to a new slot when one is full.
 struct TensorWriter<'a> {
-    out: &'a mut MapTensor,
+    out: MapTensorMut<'a>,
     norm: Normalizer,
     next_slot: usize,
     slot: usize,
@@ -457,10 +515,10 @@ fn run_vectors(
     while anchor + 1 < pts.len() {
         let next = next_kept(pts, anchor);
         let (a, b) = (pts[anchor], pts[next]);
-        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        let len = math::hypotf(b[0] - a[0], b[1] - a[1]);
         if len.is_finite() && len > 1e-6 {
             // The small slack keeps an exact 1 m segment from becoming two vectors by rounding.
-            let pieces = ((len / MAX_VECTOR_LENGTH_M - 1e-4).ceil().max(1.0) as usize)
+            let pieces = (math::ceilf(len / MAX_VECTOR_LENGTH_M - 1e-4).max(1.0) as usize)
                 .min(MAX_ELEMENTS * MAX_VECTORS);
             let at = |t: f32| [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t];
             let mut s = a;
@@ -506,14 +564,14 @@ fn distance_to_segment(p: [f32; 2], a: [f32; 2], b: [f32; 2]) -> f32 {
     } else {
         0.0
     };
-    (p[0] - a[0] - d[0] * t).hypot(p[1] - a[1] - d[1] * t)
+    math::hypotf(p[0] - a[0] - d[0] * t, p[1] - a[1] - d[1] * t)
 }
 
 /// Nearest distance from the vehicle origin to a run (its points and segments).
 fn distance_to_origin(pts: &[[f32; 2]]) -> f32 {
     match pts {
         [] => f32::INFINITY,
-        [p] => p[0].hypot(p[1]),
+        [p] => math::hypotf(p[0], p[1]),
         _ => pts
             .windows(2)
             .map(|w| distance_to_segment([0.0, 0.0], w[0], w[1]))

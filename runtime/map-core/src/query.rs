@@ -21,6 +21,9 @@
 //! The result lives in a [`LocalMap`] of fixed capacity (the `MAX_QUERY_*` constants below);
 //! an element that does not fit is left out whole and counted in [`QueryStats`], never a panic.
 
+use alloc::boxed::Box;
+
+use crate::math;
 use bevloc_core::ErrorKind;
 use heapless::Vec as HVec;
 use nalgebra::Isometry2;
@@ -535,7 +538,7 @@ fn check_pose_and_range(iso: &Isometry2<f64>, range: &BevRange) -> Result<(), Qu
         return Err(QueryError::NonFinitePose {
             x: t.x,
             y: t.y,
-            yaw_rad: rot.im.atan2(rot.re),
+            yaw_rad: math::atan2(rot.im, rot.re),
         });
     }
     if !range.is_valid() {
