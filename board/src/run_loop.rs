@@ -1,13 +1,13 @@
 //! `bevloc run --config PROFILE`: the firmware-style loop. Start-up opens and allocates
 //! everything (profile, map, rig, model, cameras, sockets, buffers) and pins the process;
-//! the loop then takes one frame set at the camera rate, its initial pose, steps the
-//! localizer and sends one record per set, faults included. SIGTERM and SIGINT stop it
+//! the [`Pipeline`] then takes one frame set at the camera rate, its initial pose, steps the
+//! localizer and hands the result to this module's record sink, which sends one record per
+//! set, faults included. SIGTERM and SIGINT stop it
 //! cleanly between sets, with the sink flushed and the last pose logged.
 
-use std::borrow::Cow;
 use std::path::Path;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use anyhow::Context;
@@ -16,14 +16,15 @@ use bevloc_capture::{
     FrameSet, FrameSource, ReplaySource, StreamSpec, V4l2Camera, V4l2Options, V4l2Source,
 };
 use bevloc_map::{BLOB_EXTENSION, CompiledMap, HdMap};
-use bevloc_runtime::Pose2;
+use bevloc_runtime::{Pose2, PoseEstimate};
 
 use crate::args::RunArgs;
-use crate::clock::{Pacer, SystemClock};
+use crate::clock::SystemClock;
 use crate::inputs::{BadInput, load_map, load_rig};
-use crate::pose_in::{Initial, InitialPoses};
-use crate::pose_out::{Outcome, Sink, fault_record, pose_record};
-use crate::profile::{Profile, SourceProfile, load_profile};
+use crate::pipeline::{Fault, Pipeline, PoseSink};
+use crate::pose_in::InitialPoses;
+use crate::pose_out::{Sink, fault_record, pose_record};
+use crate::profile::{OutputProfile, Profile, SourceProfile, load_profile};
 use crate::session::{localizer_compiled, open_bundle};
 
 /// The simulated camera source, which the ECU binary does not link: the host tool passes one
@@ -71,11 +72,16 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
     let bundle = open_bundle(&p.model)?;
     let mut source = open_source(&p, map.as_ref(), &rig, sim)?;
     drop(map); // the source has what it needs; the loop queries the compiled map only
-    let mut loc = localizer_compiled(&bundle, &rig, compiled, source.streams(), p.threads)?;
+    let loc = localizer_compiled(&bundle, &rig, compiled, source.streams(), p.threads)?;
     drop(bundle); // the plans are in the localizer; the bundle's graphs are not needed
     let mut poses = InitialPoses::open(&p.initial_pose)?;
-    let mut sink = Sink::open(&p.output.sink)?;
-    let mut set = FrameSet::new(source.streams())?;
+    let mut sink = RecordSink {
+        output: &p.output,
+        sink: Sink::open(&p.output.sink)?,
+        cov: [0.0; 36],
+        last: None,
+        counts: Counts::default(),
+    };
     let period = match p.source {
         SourceProfile::Sim { rate_hz, .. } if rate_hz > 0.0 => {
             Some(Duration::from_secs_f64(1.0 / rate_hz))
@@ -88,78 +94,26 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
         loc.variant(),
         p.threads
     );
-    let mut cov = [0.0; 36];
-    let mut last: Option<Pose2> = None;
-    let mut counts = Counts::default();
     let clock = SystemClock::new();
-    let mut pacer = period.map(|p| Pacer::new(p, &clock));
-    let mut i = 0u64;
-    while !stop.load(Ordering::Relaxed) {
-        if let Some(pacer) = &mut pacer {
-            pacer.wait(&clock);
-        }
-        // A set that is not localized still gets its record: (outcome, age, why).
-        let fault: Option<(Outcome, Option<f64>, Cow<'static, str>)> =
-            match source.next_set(&mut set) {
-                Ok(false) => break,
-                Err(e) => {
-                    // Reported, not dropped silently; the loop goes on with the next set.
-                    let text = e.to_string();
-                    log::error!("set {i}: {text}");
-                    Some((Outcome::Error, None, text.into()))
-                }
-                Ok(true) => match poses.for_set(&set, &clock) {
-                    Initial::Pose(initial) => match loc.step(&set, initial) {
-                        Ok(est) => {
-                            sink.send(&pose_record(&p.output, i, initial, &est, &mut cov))?;
-                            last = Some(est.world_from_vehicle);
-                            counts.poses += 1;
-                            None
-                        }
-                        Err(e) => {
-                            let text = e.to_string();
-                            log::error!("set {i}: {text}");
-                            Some((Outcome::Error, None, text.into()))
-                        }
-                    },
-                    Initial::Stale { age_ms } => {
-                        log::warn!("set {i}: initial pose is {age_ms:.0} ms old: not localized");
-                        let why = "initial pose older than initial_pose.max_age_ms";
-                        Some((Outcome::StaleInitial, Some(age_ms), why.into()))
-                    }
-                    Initial::Missing => Some((
-                        Outcome::NoInitial,
-                        None,
-                        "no initial pose for this set".into(),
-                    )),
-                },
-            };
-        if let Some((outcome, age_ms, why)) = fault {
-            sink.send(&fault_record(
-                &p.output,
-                i,
-                set.stamp_ns,
-                outcome,
-                age_ms,
-                &why,
-            ))?;
-            counts.faults += 1;
-        }
-        i += 1;
-    }
-    sink.flush().context("cannot flush the output")?;
-    let why = if stop.load(Ordering::Relaxed) {
+    let mut localizers = [loc];
+    let end = Pipeline::new(&mut localizers, &clock)
+        .paced(period)
+        .stop_on(&stop)
+        .run(source.as_mut(), &mut poses, &mut sink)?;
+    sink.sink.flush().context("cannot flush the output")?;
+    let why = if end.stopped {
         "stopped by signal"
     } else {
         "source ended"
     };
-    match last {
+    let i = end.sets;
+    match sink.last {
         Some(p) => log::info!(
             "{why} after {i} sets ({} poses, {} faults, {} late, {} unsent); last pose x {:.3} m, y {:.3} m, yaw {:.3} deg",
-            counts.poses,
-            counts.faults,
-            pacer.as_ref().map_or(0, |p| p.overruns),
-            sink.failed,
+            sink.counts.poses,
+            sink.counts.faults,
+            end.overruns,
+            sink.sink.failed,
             p.x_m,
             p.y_m,
             p.yaw_rad.to_degrees()
@@ -167,6 +121,58 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
         None => log::info!("{why} after {i} sets; no pose"),
     }
     Ok(())
+}
+
+/// The ECU's sink: one record per set, pose or fault, to stdout, a file or UDP.
+struct RecordSink<'a> {
+    output: &'a OutputProfile,
+    sink: Sink,
+    /// The record's covariance, rewritten per pose.
+    cov: [f64; 36],
+    last: Option<Pose2>,
+    counts: Counts,
+}
+
+impl PoseSink for RecordSink<'_> {
+    fn pose(
+        &mut self,
+        index: u64,
+        _set: &FrameSet,
+        initial: Pose2,
+        estimates: &[PoseEstimate],
+    ) -> anyhow::Result<()> {
+        for est in estimates {
+            let record = pose_record(self.output, index, initial, est, &mut self.cov);
+            self.sink.send(&record)?;
+            self.last = Some(est.world_from_vehicle);
+            self.counts.poses += 1;
+        }
+        Ok(())
+    }
+
+    /// A set that is not localized still gets its record: (outcome, age, why); the loop goes
+    /// on with the next set.
+    fn fault(&mut self, index: u64, set: &FrameSet, fault: Fault) -> anyhow::Result<()> {
+        let why = fault.why();
+        match &fault {
+            Fault::Source(_) | Fault::Step { .. } => log::error!("set {index}: {why}"),
+            Fault::StaleInitial { age_ms } => {
+                log::warn!("set {index}: initial pose is {age_ms:.0} ms old: not localized")
+            }
+            Fault::NoInitial => {}
+        }
+        let record = fault_record(
+            self.output,
+            index,
+            set.stamp_ns,
+            fault.outcome(),
+            fault.initial_age_ms(),
+            &why,
+        );
+        self.sink.send(&record)?;
+        self.counts.faults += 1;
+        Ok(())
+    }
 }
 
 #[derive(Default)]

@@ -3,8 +3,12 @@
 use std::time::Instant;
 
 use anyhow::Context;
+use std::path::PathBuf;
+
+use bevloc_calib::Rig;
 use bevloc_capture::{FrameSet, FrameSource};
-use bevloc_runtime::{Status, error_in_vehicle, isometry};
+use bevloc_map::HdMap;
+use bevloc_runtime::{Pose2, PoseEstimate, Status, error_in_vehicle, isometry};
 use bevloc_sim::Perturbation;
 use bevloc_sim::{SimFrameOptions, SimFrameSource, SimPath};
 use serde_json::json;
@@ -14,7 +18,10 @@ use bevloc_board::inputs::load_rig;
 
 use crate::overlay::draw_map;
 use crate::sim::load_sim_world;
+use bevloc_board::clock::SystemClock;
 use bevloc_board::machine::cpu_summary;
+use bevloc_board::pipeline::{Fault, Pipeline, PoseSink};
+use bevloc_board::pose_in::InitialPoses;
 use bevloc_board::session::{axes, localizer, mae, open_bundle, quantile, tree_path};
 
 /// Frame period of the simulated cameras (10 Hz, the paper's rate), nanoseconds.
@@ -45,8 +52,7 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         },
     )
     .context("cannot set up the simulated route")?;
-    let mut loc = localizer(&bundle, &rig, &map, source.streams(), args.threads)?;
-    let mut set = FrameSet::new(source.streams())?;
+    let loc = localizer(&bundle, &rig, &map, source.streams(), args.threads)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     println!(
@@ -61,69 +67,43 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
     println!(
         "frame  status        x (m)      y (m)   yaw (deg) | error lon/lat (m), yaw (deg): refined   [initial]         | ms"
     );
-    let (mut init_err, mut ref_err, mut lat) = (Vec::new(), Vec::new(), Vec::new());
-    let mut stages: [Vec<f64>; 4] = Default::default();
-    let mut constrained: Vec<bool> = Vec::new();
     let front = rig
         .cameras
         .iter()
         .position(|c| c.name == "CAM_FRONT")
         .unwrap_or(0);
-    let mut overlays = Vec::new();
-    let mut i = 0usize;
-    let mut first_frame_s = None;
-    while source.next_set(&mut set)? {
-        let (Some(initial), Some(truth)) = (set.initial, set.truth) else {
-            anyhow::bail!("simulated set {i} has no initial or true pose");
-        };
-        let est = loc
-            .step(&set, initial)
-            .with_context(|| format!("frame {i}"))?;
-        let refined = est.world_from_vehicle;
-        let e0 = error_in_vehicle(initial, truth);
-        let e1 = error_in_vehicle(refined, truth);
-        constrained.push(est.status != Status::Unconstrained);
-        init_err.push(e0);
-        ref_err.push(e1);
-        lat.push(est.latency.total_ms);
-        let l = &est.latency;
-        for (v, x) in stages
-            .iter_mut()
-            .zip([l.preprocess_ms, l.trunk_ms, l.map_ms, l.head_ms])
-        {
-            v.push(x);
-        }
-        let status = match est.status {
-            Status::Ok => "ok",
-            Status::Degraded => "degraded",
-            Status::Unconstrained => "unconstrained",
-        };
-        println!(
-            "{i:5}  {status:<13} {:9.2} {:9.2} {:9.2} | {:+6.2} {:+6.2} {:+6.2}   [{:+6.2} {:+6.2} {:+6.2}] | {:6.1}",
-            refined.x_m,
-            refined.y_m,
-            refined.yaw_rad.to_degrees(),
-            e1[0],
-            e1[1],
-            e1[2].to_degrees(),
-            e0[0],
-            e0[1],
-            e0[2].to_degrees(),
-            est.latency.total_ms
-        );
-        first_frame_s.get_or_insert(started.elapsed().as_secs_f64());
-        if args.overlay_every > 0 && i.is_multiple_of(args.overlay_every) {
-            let cam = &rig.cameras[front];
-            let mut rgb = set.slots[front].bytes().to_vec();
-            draw_map(&mut rgb, cam, &map, &isometry(initial), [255, 60, 40], 40.0);
-            draw_map(&mut rgb, cam, &map, &isometry(refined), [40, 255, 80], 40.0);
-            let path = args.out.join(format!("overlay_{i:03}.png"));
-            image::save_buffer(&path, &rgb, cam.width, cam.height, image::ColorType::Rgb8)
-                .with_context(|| format!("cannot write {}", path.display()))?;
-            overlays.push(path);
-        }
-        i += 1;
-    }
+    let mut demo = DemoSink {
+        args,
+        map: &map,
+        rig: &rig,
+        front,
+        started,
+        init_err: Vec::new(),
+        ref_err: Vec::new(),
+        lat: Vec::new(),
+        stages: Default::default(),
+        constrained: Vec::new(),
+        overlays: Vec::new(),
+        first_frame_s: None,
+    };
+    let clock = SystemClock::new();
+    let mut localizers = [loc];
+    let end = Pipeline::new(&mut localizers, &clock).run(
+        &mut source,
+        &mut InitialPoses::Source,
+        &mut demo,
+    )?;
+    let i = end.sets as usize;
+    let DemoSink {
+        init_err,
+        ref_err,
+        lat,
+        stages,
+        constrained,
+        overlays,
+        first_frame_s,
+        ..
+    } = demo;
     println!();
     println!(
         "| {} frames | longitudinal MAE (m) | lateral MAE (m) | yaw MAE (deg) |",
@@ -203,6 +183,92 @@ pub fn run(args: &DemoArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The demo's sink: a table row per frame, an overlay every `overlay_every` frames, and the
+/// errors and latencies the summary is made of. A set that cannot be localized ends the demo.
+struct DemoSink<'a> {
+    args: &'a DemoArgs,
+    map: &'a HdMap,
+    rig: &'a Rig,
+    /// The camera the overlays are drawn on (CAM_FRONT, else the first).
+    front: usize,
+    started: Instant,
+    /// Per frame: initial and refined errors (lon m, lat m, yaw rad), step latency, the
+    /// stage latencies (preprocess, trunk, map, head) and whether the map constrained it.
+    init_err: Vec<[f64; 3]>,
+    ref_err: Vec<[f64; 3]>,
+    lat: Vec<f64>,
+    stages: [Vec<f64>; 4],
+    constrained: Vec<bool>,
+    overlays: Vec<PathBuf>,
+    first_frame_s: Option<f64>,
+}
+
+impl PoseSink for DemoSink<'_> {
+    fn pose(
+        &mut self,
+        index: u64,
+        set: &FrameSet,
+        initial: Pose2,
+        estimates: &[PoseEstimate],
+    ) -> anyhow::Result<()> {
+        let (Some(truth), [est]) = (set.truth, estimates) else {
+            anyhow::bail!("simulated set {index} has no true pose");
+        };
+        let refined = est.world_from_vehicle;
+        let e0 = error_in_vehicle(initial, truth);
+        let e1 = error_in_vehicle(refined, truth);
+        self.constrained.push(est.status != Status::Unconstrained);
+        self.init_err.push(e0);
+        self.ref_err.push(e1);
+        self.lat.push(est.latency.total_ms);
+        let l = &est.latency;
+        for (v, x) in self
+            .stages
+            .iter_mut()
+            .zip([l.preprocess_ms, l.trunk_ms, l.map_ms, l.head_ms])
+        {
+            v.push(x);
+        }
+        let status = match est.status {
+            Status::Ok => "ok",
+            Status::Degraded => "degraded",
+            Status::Unconstrained => "unconstrained",
+        };
+        println!(
+            "{index:5}  {status:<13} {:9.2} {:9.2} {:9.2} | {:+6.2} {:+6.2} {:+6.2}   [{:+6.2} {:+6.2} {:+6.2}] | {:6.1}",
+            refined.x_m,
+            refined.y_m,
+            refined.yaw_rad.to_degrees(),
+            e1[0],
+            e1[1],
+            e1[2].to_degrees(),
+            e0[0],
+            e0[1],
+            e0[2].to_degrees(),
+            est.latency.total_ms
+        );
+        self.first_frame_s
+            .get_or_insert(self.started.elapsed().as_secs_f64());
+        let every = self.args.overlay_every as u64;
+        if every > 0 && index.is_multiple_of(every) {
+            let cam = &self.rig.cameras[self.front];
+            let mut rgb = set.slots[self.front].bytes().to_vec();
+            let map = self.map;
+            draw_map(&mut rgb, cam, map, &isometry(initial), [255, 60, 40], 40.0);
+            draw_map(&mut rgb, cam, map, &isometry(refined), [40, 255, 80], 40.0);
+            let path = self.args.out.join(format!("overlay_{index:03}.png"));
+            image::save_buffer(&path, &rgb, cam.width, cam.height, image::ColorType::Rgb8)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            self.overlays.push(path);
+        }
+        Ok(())
+    }
+
+    fn fault(&mut self, index: u64, _set: &FrameSet, fault: Fault) -> anyhow::Result<()> {
+        Err(fault.into_error(format!("frame {index}")))
+    }
 }
 
 /// The process's peak resident set (Linux `VmHWM`), KiB.

@@ -4,13 +4,16 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use bevloc_capture::{FrameSet, FrameSource};
-use bevloc_runtime::{Status, error_in_vehicle, relative};
+use bevloc_runtime::{Pose2, PoseEstimate, Status, error_in_vehicle, relative};
 use bevloc_sim::Perturbation;
 use bevloc_sim::{SimFrameOptions, SimFrameSource, SimPath};
 use serde_json::json;
 
 use crate::cli::{EvalArgs, SHIPPED_MODELS};
+use bevloc_board::clock::SystemClock;
 use bevloc_board::inputs::load_rig;
+use bevloc_board::pipeline::{Fault, Pipeline, PoseSink};
+use bevloc_board::pose_in::InitialPoses;
 
 use crate::sim::load_sim_world;
 use bevloc_board::session::{axes, localizer, mae, open_bundle, quantile, tree_path};
@@ -62,6 +65,51 @@ impl Coverage {
     }
 }
 
+/// Eval's sink: every model's errors, latency, status and sigma coverage on the same sets.
+/// A set that cannot be localized ends the evaluation.
+struct EvalSink<'a> {
+    /// One per localizer, in the pipeline's order.
+    tracks: Vec<Track>,
+    /// The initial pose's errors, per set.
+    initial_errs: Vec<[f64; 3]>,
+    bar: &'a indicatif::ProgressBar,
+}
+
+impl PoseSink for EvalSink<'_> {
+    fn pose(
+        &mut self,
+        index: u64,
+        set: &FrameSet,
+        init: Pose2,
+        estimates: &[PoseEstimate],
+    ) -> anyhow::Result<()> {
+        let Some(truth) = set.truth else {
+            anyhow::bail!("simulated set {index} has no true pose");
+        };
+        self.initial_errs.push(error_in_vehicle(init, truth));
+        // What the network should have found: `init_from_true`, the frame of its sigma.
+        let true_delta = relative(init, truth);
+        for (est, t) in estimates.iter().zip(&mut self.tracks) {
+            t.errs.push(error_in_vehicle(est.world_from_vehicle, truth));
+            t.latency_ms.push(est.latency.total_ms);
+            if let Some(sigma) = est.sigma {
+                t.coverage.add(est.delta, true_delta, sigma);
+            }
+            t.status[match est.status {
+                Status::Ok => 0,
+                Status::Degraded => 1,
+                Status::Unconstrained => 2,
+            }] += 1;
+        }
+        self.bar.inc(1);
+        Ok(())
+    }
+
+    fn fault(&mut self, index: u64, _set: &FrameSet, fault: Fault) -> anyhow::Result<()> {
+        Err(fault.into_error(format!("frame {index}")))
+    }
+}
+
 fn summary(errs: &[[f64; 3]]) -> (serde_json::Value, serde_json::Value) {
     let [lon, lat, yaw] = axes(errs);
     let abs = |v: &[f64]| v.iter().map(|x| x.abs()).collect::<Vec<_>>();
@@ -106,33 +154,21 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         });
         locs.push(localizer(&b, &rig, &map, source.streams(), args.threads)?);
     }
-    let mut initial_errs = Vec::new();
-    let mut set = FrameSet::new(source.streams())?;
     let bar = indicatif::ProgressBar::new(source.len() as u64);
-    let mut i = 0;
-    while source.next_set(&mut set)? {
-        let (Some(init), Some(truth)) = (set.initial, set.truth) else {
-            anyhow::bail!("simulated set {i} has no initial or true pose");
-        };
-        initial_errs.push(error_in_vehicle(init, truth));
-        // What the network should have found: `init_from_true`, the frame of its sigma.
-        let true_delta = relative(init, truth);
-        for (loc, t) in locs.iter_mut().zip(&mut tracks) {
-            let est = loc.step(&set, init).with_context(|| format!("frame {i}"))?;
-            t.errs.push(error_in_vehicle(est.world_from_vehicle, truth));
-            t.latency_ms.push(est.latency.total_ms);
-            if let Some(sigma) = est.sigma {
-                t.coverage.add(est.delta, true_delta, sigma);
-            }
-            t.status[match est.status {
-                Status::Ok => 0,
-                Status::Degraded => 1,
-                Status::Unconstrained => 2,
-            }] += 1;
-        }
-        bar.inc(1);
-        i += 1;
-    }
+    let mut eval = EvalSink {
+        tracks,
+        initial_errs: Vec::new(),
+        bar: &bar,
+    };
+    let clock = SystemClock::new();
+    let end =
+        Pipeline::new(&mut locs, &clock).run(&mut source, &mut InitialPoses::Source, &mut eval)?;
+    let i = end.sets;
+    let EvalSink {
+        tracks,
+        initial_errs,
+        ..
+    } = eval;
     bar.finish_and_clear();
     let (init_mae, init_p90) = summary(&initial_errs);
     println!(
