@@ -18,6 +18,15 @@ fn bundled(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("maps").join(rel)
 }
 
+/// The bundled Tokyo map, loaded with the default options.
+fn tokyo() -> HdMap {
+    load_map(
+        &bundled("tokyo_tier4/lanelet2_map.osm"),
+        &LoadOptions::default(),
+    )
+    .unwrap()
+}
+
 /// Poses on the centre of every road lanelet, one per left-bound vertex, facing along it.
 fn lanelet_poses(map: &HdMap) -> Vec<Isometry2<f64>> {
     let mut poses = Vec::new();
@@ -154,21 +163,13 @@ fn karlsruhe_fits_the_capacities() {
 
 #[test]
 fn tokyo_fits_the_capacities() {
-    let map = load_map(
-        &bundled("tokyo_tier4/lanelet2_map.osm"),
-        &LoadOptions::default(),
-    )
-    .unwrap();
+    let map = tokyo();
     sweep("tokyo", &map);
 }
 
 #[test]
 fn off_map_pose_is_an_error_on_a_real_map() {
-    let map = load_map(
-        &bundled("tokyo_tier4/lanelet2_map.osm"),
-        &LoadOptions::default(),
-    )
-    .unwrap();
+    let map = tokyo();
     let compiled = CompiledMap::from_map(&map).unwrap();
     let e = compiled.extent();
     let mut local = LocalMap::new_boxed();
@@ -188,11 +189,7 @@ fn off_map_pose_is_an_error_on_a_real_map() {
 /// same at every lanelet pose (the ECU loads this file instead of the `.osm`).
 #[test]
 fn tokyo_round_trips_through_the_compiled_map_file() {
-    let map = load_map(
-        &bundled("tokyo_tier4/lanelet2_map.osm"),
-        &LoadOptions::default(),
-    )
-    .unwrap();
+    let map = tokyo();
     let compiled = CompiledMap::from_map(&map).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("tokyo.bevmap");
