@@ -23,6 +23,7 @@ Needs numpy, safetensors, onnx and onnxruntime.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import statistics
@@ -72,6 +73,20 @@ def fusion_graph(g: dict[str, np.ndarray], rows_in: int, ch: int) -> bytes:
     return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]).SerializeToString()
 
 
+def check_bundle(bundle: Path) -> None:
+    """Every file the manifest lists (the graphs and the golden sample) has its recorded
+    sha256, as the runtime checks before it loads a bundle: a timing on a damaged or swapped
+    file is refused, naming it."""
+    man = json.loads((bundle / "manifest.json").read_text())
+    listed = [(f"files.{role}", f["file"], f["sha256"]) for role, f in man["files"].items()]
+    if man.get("golden"):
+        listed.append(("golden", man["golden"]["file"], man["golden"]["sha256"]))
+    for field, name, digest in listed:
+        path = bundle / name
+        if hashlib.sha256(path.read_bytes()).hexdigest() != digest:
+            raise SystemExit(f"{path}: sha256 differs from manifest.json {field}.sha256")
+
+
 def ort_median_ms(bundle: Path, runs: int, threads: int) -> float:
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
@@ -84,6 +99,7 @@ def ort_median_ms(bundle: Path, runs: int, threads: int) -> float:
     def sess(model: str | bytes) -> ort.InferenceSession:
         return ort.InferenceSession(model, opts, providers=["CPUExecutionProvider"])
 
+    check_bundle(bundle)
     trunk, view, head = (sess(str(bundle / f"{n}.onnx")) for n in ("trunk", "view", "head"))
     g = load_file(str(bundle / "golden.safetensors"))
     feats = {f"feat_{c}": g["features"][0, c][None] for c in range(g["features"].shape[1])}

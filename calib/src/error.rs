@@ -103,6 +103,36 @@ pub enum CalibError {
         second: usize,
     },
 
+    /// A camera's centre is below the ground plane (vehicle z < 0): a sign or unit error.
+    #[error(
+        "{}: camera `{camera}`: mounted {depth} m below the ground (vehicle z < 0: check the sign and the units of the translation)",
+        File(.file),
+        depth = -.z_m
+    )]
+    CameraBelowGround {
+        /// The rig file; `None` for a rig built in code.
+        file: Option<PathBuf>,
+        /// The camera, by name.
+        camera: String,
+        /// Its height, vehicle z (m).
+        z_m: f64,
+    },
+
+    /// Two cameras' centres coincide: one camera's extrinsics copied onto another.
+    #[error(
+        "{}: cameras `{first}` and `{second}` are mounted at the same place ({distance_m:.4} m apart): one camera's extrinsics are likely copied onto the other",
+        File(.file)
+    )]
+    CamerasAtSamePlace {
+        /// The rig file; `None` for a rig built in code.
+        file: Option<PathBuf>,
+        /// The cameras, by name, in rig order.
+        first: String,
+        second: String,
+        /// The distance between their centres (m).
+        distance_m: f64,
+    },
+
     /// A number is NaN or infinite.
     #[error("{}: camera `{camera}`: field `{field}` is not finite ({value})", File(.file))]
     NonFinite {
@@ -247,6 +277,8 @@ impl CalibError {
             EmptyRig { file }
             | MissingName { file, .. }
             | DuplicateCamera { file, .. }
+            | CameraBelowGround { file, .. }
+            | CamerasAtSamePlace { file, .. }
             | NonFinite { file, .. }
             | NonPositive { file, .. }
             | PrincipalPointOutside { file, .. }
@@ -364,6 +396,8 @@ impl CalibError {
             | CalibError::EmptyRig { .. }
             | CalibError::MissingName { .. }
             | CalibError::DuplicateCamera { .. }
+            | CalibError::CameraBelowGround { .. }
+            | CalibError::CamerasAtSamePlace { .. }
             | CalibError::NonFinite { .. }
             | CalibError::NonPositive { .. }
             | CalibError::PrincipalPointOutside { .. }

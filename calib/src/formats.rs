@@ -76,13 +76,19 @@ pub fn detect(path: &Path, text: &str) -> Result<Format, CalibError> {
 }
 
 /// Loads any supported rig file (see [`detect`]).
+/// What the rig holds that is possible but unlikely ([`Rig::implausible`]) is logged as a
+/// warning naming the file and the camera.
 pub fn load(path: &Path) -> Result<Rig, CalibError> {
     let text = read(path)?;
-    match detect(path, &text)? {
+    let rig = match detect(path, &text)? {
         Format::Native => native::parse(&text, path),
         Format::NuScenes => nuscenes::parse(&text, path, &nuscenes::NuScenesOptions::default()),
         Format::RosExtrinsics => ros::parse_extrinsics(&text, path),
+    }?;
+    for line in rig.implausible() {
+        log::warn!("{}: {line}", path.display());
     }
+    Ok(rig)
 }
 
 #[cfg(test)]

@@ -24,5 +24,7 @@ pub use camera::{Camera, Distortion, Intrinsics, MIN_DEPTH_M};
 pub use error::CalibError;
 pub use formats::Format;
 pub use rig::{DEFAULT_RIG_JSON, Rig, default_rig_path};
-pub use validate::QUATERNION_NORM_TOLERANCE;
+pub use validate::{
+    MAX_AXIS_ELEVATION_DEG, MAX_PLAUSIBLE_HEIGHT_M, QUATERNION_NORM_TOLERANCE, SAME_PLACE_M,
+};
 pub use warp::{WarpSpec, WarpTables, warp_tables, warp_tables_from_poses};

@@ -1,7 +1,7 @@
 //! The checks every rig passes before anything projects with it, and the pose builder loaders
 //! share so that a bad quaternion is reported under the file's own field name.
 
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
 use crate::camera::{Camera, Distortion};
 use crate::error::CalibError;
@@ -61,7 +61,8 @@ impl Camera {
 
 impl Rig {
     /// Runs every check: at least one camera, each named and unique, each camera valid
-    /// ([`Camera::validate`]). Every loader calls it before returning a rig.
+    /// ([`Camera::validate`]), none below the ground, no two at the same place. Every loader
+    /// calls it before returning a rig.
     pub fn validate(&self) -> Result<(), CalibError> {
         if self.cameras.is_empty() {
             return Err(CalibError::EmptyRig { file: None });
@@ -83,9 +84,70 @@ impl Rig {
             }
             cam.validate()?;
         }
+        // Placement, once every camera is valid on its own: under the ground, or on top of
+        // another camera.
+        for (index, cam) in self.cameras.iter().enumerate() {
+            let here = cam.vehicle_from_camera.translation.vector;
+            if here.z < 0.0 {
+                return Err(CalibError::CameraBelowGround {
+                    file: None,
+                    camera: cam.name.clone(),
+                    z_m: here.z,
+                });
+            }
+            for other in &self.cameras[..index] {
+                let distance_m = (other.vehicle_from_camera.translation.vector - here).norm();
+                if distance_m < SAME_PLACE_M {
+                    return Err(CalibError::CamerasAtSamePlace {
+                        file: None,
+                        first: other.name.clone(),
+                        second: cam.name.clone(),
+                        distance_m,
+                    });
+                }
+            }
+        }
         Ok(())
     }
+
+    /// What is possible but unlikely in a car's rig, one line per camera at fault: mounted
+    /// higher than [`MAX_PLAUSIBLE_HEIGHT_M`], or an optical axis more than
+    /// [`MAX_AXIS_ELEVATION_DEG`] above the horizon (it sees little road). Loaders log these
+    /// as warnings; they are not errors, since a test rig or a truck may do either on purpose.
+    pub fn implausible(&self) -> Vec<String> {
+        let mut found = Vec::new();
+        for cam in &self.cameras {
+            let z_m = cam.vehicle_from_camera.translation.vector.z;
+            if z_m > MAX_PLAUSIBLE_HEIGHT_M {
+                found.push(format!(
+                    "camera `{}`: mounted {z_m} m above the ground (more than {MAX_PLAUSIBLE_HEIGHT_M} m)",
+                    cam.name
+                ));
+            }
+            // The optical axis is the camera's +z (OpenCV), seen in the vehicle frame.
+            let axis = cam.vehicle_from_camera.rotation * Vector3::z();
+            let elevation_deg = axis.z.clamp(-1.0, 1.0).asin().to_degrees();
+            if elevation_deg > MAX_AXIS_ELEVATION_DEG {
+                found.push(format!(
+                    "camera `{}`: optical axis {elevation_deg:.1} deg above the horizon (more than {MAX_AXIS_ELEVATION_DEG} deg): it sees little of the road",
+                    cam.name
+                ));
+            }
+        }
+        found
+    }
 }
+
+/// Two camera centres closer than this are the same place (a copied extrinsic): real rigs,
+/// stereo pairs included, put centres centimetres apart at least.
+pub const SAME_PLACE_M: f64 = 1e-3;
+
+/// Higher than this above the ground is not a car's camera (a truck cab is about 3 m).
+pub const MAX_PLAUSIBLE_HEIGHT_M: f64 = 4.0;
+
+/// An optical axis this far above the horizon leaves little road in view; the paper's
+/// cameras look within a few degrees of it.
+pub const MAX_AXIS_ELEVATION_DEG: f64 = 15.0;
 
 /// Builds `vehicle_from_camera` from a translation and a `[w, x, y, z]` quaternion as a file
 /// spells them, checking finiteness and unit norm under the file's field names. A near-unit
@@ -187,9 +249,100 @@ mod tests {
         }
     }
 
+    /// `camera(name)` moved to `xyz` and turned by `rotation`.
+    fn mounted(name: &str, xyz: [f64; 3], rotation: UnitQuaternion<f64>) -> Camera {
+        let mut c = camera(name);
+        c.vehicle_from_camera =
+            Isometry3::from_parts(Translation3::new(xyz[0], xyz[1], xyz[2]), rotation);
+        c
+    }
+
+    /// Looking along vehicle +x, `down_deg` below the horizon (OpenCV camera: z forward,
+    /// x right, y down).
+    fn forward(down_deg: f64) -> UnitQuaternion<f64> {
+        let level =
+            UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
+                nalgebra::Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0),
+            ));
+        // Pitch down about vehicle y (positive pitch turns +x towards -z).
+        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), down_deg.to_radians()) * level
+    }
+
     #[test]
     fn valid_camera_passes() {
-        assert!(rig(vec![camera("A"), camera("B")]).validate().is_ok());
+        let b = mounted("B", [0.5, 0.0, 0.0], UnitQuaternion::identity());
+        assert!(rig(vec![camera("A"), b]).validate().is_ok());
+    }
+
+    #[test]
+    fn a_camera_below_the_ground_is_refused_by_name() {
+        let c = mounted("CAM_BACK", [-1.0, 0.0, -1.5], forward(5.0));
+        let err = rig(vec![camera("A"), c]).validate().unwrap_err();
+        assert!(
+            matches!(&err, CalibError::CameraBelowGround { camera, .. } if camera == "CAM_BACK"),
+            "{err}"
+        );
+        assert_eq!(
+            err.to_string(),
+            "rig: camera `CAM_BACK`: mounted 1.5 m below the ground (vehicle z < 0: check the sign and the units of the translation)"
+        );
+        // On the ground itself is allowed (z = 0: a bumper camera rounded down).
+        assert!(
+            rig(vec![mounted("A", [3.9, 0.0, 0.0], forward(5.0))])
+                .validate()
+                .is_ok()
+        );
+    }
+
+    #[test]
+    fn two_cameras_at_the_same_place_are_refused_naming_both() {
+        let a = mounted("CAM_FRONT", [1.7, 0.0, 1.5], forward(0.0));
+        let b = mounted(
+            "CAM_FRONT_LEFT",
+            [1.7, 0.0, 1.5],
+            forward(0.0) * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.9),
+        );
+        let err = rig(vec![a.clone(), b]).validate().unwrap_err();
+        assert!(
+            matches!(&err, CalibError::CamerasAtSamePlace { first, second, .. } if first == "CAM_FRONT" && second == "CAM_FRONT_LEFT"),
+            "{err}"
+        );
+        // A stereo pair 12 cm apart is not the same place.
+        let right = mounted("CAM_FRONT_RIGHT", [1.7, -0.12, 1.5], forward(0.0));
+        assert!(rig(vec![a, right]).validate().is_ok());
+    }
+
+    #[test]
+    fn high_or_sky_facing_cameras_are_named_as_implausible() {
+        let ok = mounted("CAM_FRONT", [1.7, 0.0, 1.5], forward(2.0));
+        assert!(rig(vec![ok.clone()]).implausible().is_empty());
+        let high = mounted("CAM_MAST", [0.0, 0.0, 6.0], forward(2.0));
+        let sky = mounted("CAM_SKY", [1.0, 0.5, 1.5], forward(-40.0));
+        let found = rig(vec![ok, high, sky]).implausible();
+        assert_eq!(found.len(), 2, "{found:?}");
+        assert!(
+            found[0].starts_with("camera `CAM_MAST`: mounted 6 m above the ground"),
+            "{}",
+            found[0]
+        );
+        assert!(
+            found[1].starts_with("camera `CAM_SKY`: optical axis 40.0 deg above the horizon"),
+            "{}",
+            found[1]
+        );
+        // Implausible is not invalid: both still pass validate().
+        assert!(
+            rig(vec![mounted("CAM_SKY", [1.0, 0.5, 1.5], forward(-40.0))])
+                .validate()
+                .is_ok()
+        );
+    }
+
+    #[test]
+    fn the_shipped_rig_is_plausible() {
+        let rig = Rig::default_six();
+        assert!(rig.validate().is_ok());
+        assert_eq!(rig.implausible(), Vec::<String>::new());
     }
 
     #[test]
