@@ -35,7 +35,7 @@ skip=(int8 steady_state_allocations the_same_inputs_give_the_same_bits a_missing
 # v4l2-sys-mit: the committed arm64 V4L2 bindings, their layout tests and the static assertions
 # against the arm64 cross headers (aarch64-linux-gnu-gcc).
 cargo test --quiet --target "$target" \
-    -p bevloc-core -p bevloc-calib -p bevloc-preprocess -p bevloc-map -p bevloc-capture -p bevloc-infer -p bevloc-runtime \
+    -p bevloc-core -p bevloc-calib -p bevloc-preprocess -p bevloc-map-core -p bevloc-map -p bevloc-capture -p bevloc-infer -p bevloc-runtime \
     -p v4l2-sys-mit \
     -- "${skip[@]/#/--skip=}"
 
