@@ -24,9 +24,16 @@ fn element() -> impl Strategy<Value = Element> {
     (0usize..5, 0usize..3, prop::collection::vec(run, 1..4))
 }
 
+/// The elements with ids 0, 1, ... in order.
 fn local_map(elements: &[Element]) -> Box<LocalMap> {
+    let numbered: Vec<(usize, Element)> = elements.iter().cloned().enumerate().collect();
+    local_map_with_ids(&numbered)
+}
+
+/// The elements in the given order, each with its own id.
+fn local_map_with_ids(elements: &[(usize, Element)]) -> Box<LocalMap> {
     let mut local = LocalMap::new_boxed();
-    for (id, (class, shape, runs)) in elements.iter().enumerate() {
+    for (id, (class, shape, runs)) in elements {
         let specs: Vec<RunSpec<'_>> = runs
             .iter()
             .map(|(points, start_is_real, end_is_real)| RunSpec {
@@ -37,7 +44,7 @@ fn local_map(elements: &[Element]) -> Box<LocalMap> {
             .collect();
         // A pool that fills up refuses the element whole; the rest of the map still encodes.
         let _ = local.push_element(
-            id as i64,
+            *id as i64,
             ElementClass::ALL[*class],
             [Shape::Point, Shape::Polyline, Shape::Polygon][*shape],
             DashPhase::Solid,
@@ -96,38 +103,16 @@ proptest! {
         elements in prop::collection::vec(element(), 0..20),
         rotate in 0usize..20,
     ) {
-        let mut turned = elements.clone();
+        // Ids travel with their elements, so the sort key (tier, distance, id) sees the same set.
+        let numbered: Vec<(usize, Element)> = elements.into_iter().enumerate().collect();
+        let mut turned = numbered.clone();
         if !turned.is_empty() {
             let k = rotate % turned.len();
             turned.rotate_left(k);
         }
-        // Ids travel with their elements, so the sort key (tier, distance, id) sees the same set.
-        let with_ids = |els: &[Element], ids: &[usize]| -> Box<LocalMap> {
-            let mut local = LocalMap::new_boxed();
-            for ((class, shape, runs), id) in els.iter().zip(ids) {
-                let specs: Vec<RunSpec<'_>> = runs
-                    .iter()
-                    .map(|(points, s, e)| RunSpec { points, start_is_real: *s, end_is_real: *e })
-                    .collect();
-                let _ = local.push_element(
-                    *id as i64,
-                    ElementClass::ALL[*class],
-                    [Shape::Point, Shape::Polyline, Shape::Polygon][*shape],
-                    DashPhase::Solid,
-                    &specs,
-                );
-            }
-            local
-        };
-        let ids: Vec<usize> = (0..elements.len()).collect();
-        let mut turned_ids = ids.clone();
-        if !turned_ids.is_empty() {
-            let k = rotate % turned_ids.len();
-            turned_ids.rotate_left(k);
-        }
         let (mut a, mut b) = (MapTensor::new_boxed(), MapTensor::new_boxed());
-        encode(&with_ids(&elements, &ids), &BevRange::PAPER, &mut a);
-        encode(&with_ids(&turned, &turned_ids), &BevRange::PAPER, &mut b);
+        encode(&local_map_with_ids(&numbered), &BevRange::PAPER, &mut a);
+        encode(&local_map_with_ids(&turned), &BevRange::PAPER, &mut b);
         prop_assert!(*a == *b);
     }
 }
