@@ -12,7 +12,7 @@ set -euo pipefail
 cd "$(dirname "$0")"
 secs="${1:-60}"
 shift || true
-all=(osm rig_native rig_nuscenes rig_ros bevmap replay_index frame_decode)
+all=(osm rig_native rig_nuscenes rig_ros bevmap replay_index frame_decode manifest profile pose_message)
 targets=("${@:-${all[@]}}")
 if [ "$#" -eq 0 ]; then targets=("${all[@]}"); fi
 
@@ -27,6 +27,8 @@ bundled() {
         osm) echo "$root"/runtime/map/maps/*/*.osm ;;
         rig_native) echo "$root/calib/rigs/nuscenes_like.json" ;;
         bevmap) [ -f "$work/tokyo.bevmap" ] && echo "$work/tokyo.bevmap" ;;
+        manifest) find "$root/model/artifacts" -name manifest.json ;;
+        profile) echo "$root"/board/profiles/*.toml ;;
         *) ;;
     esac
 }
@@ -44,7 +46,8 @@ for t in "${targets[@]}"; do
     mkdir -p "$corpus" "artifacts/$t"
     cp -n seeds/"$t"/* "$corpus"/ 2>/dev/null || true
     cp -n corpus/"$t"/* "$corpus"/ 2>/dev/null || true
-    for f in $(bundled "$t"); do cp -n "$f" "$corpus"/; done
+    # Named by folder and file: the bundles' manifests are all manifest.json.
+    for f in $(bundled "$t"); do cp -n "$f" "$corpus/$(basename "$(dirname "$f")")_$(basename "$f")"; done
     log="$work/$t.log"
     set +e
     cargo +nightly fuzz run --release "$t" "$corpus" -- \

@@ -34,6 +34,34 @@ impl PoseMsg {
     }
 }
 
+/// Why a pose message was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PoseRejected {
+    /// Not a JSON pose object (syntax, a missing or unknown key, a wrong type).
+    #[error("{0}")]
+    Syntax(String),
+    /// x, y or yaw_deg is not finite.
+    #[error("x, y and yaw_deg must be finite")]
+    NotFinite,
+}
+
+/// Decodes one pose message (a UDP datagram, or a line of a pose file): its stamp, if it has
+/// one, and the pose in radians; never a pose with a non-finite component.
+pub fn decode_pose_message(bytes: &[u8]) -> Result<(Option<u64>, Pose2), PoseRejected> {
+    let msg: PoseMsg =
+        serde_json::from_slice(bytes).map_err(|e| PoseRejected::Syntax(e.to_string()))?;
+    let pose = msg.pose().ok_or(PoseRejected::NotFinite)?;
+    Ok((msg.stamp_ns, pose))
+}
+
+/// The profile's `max_age_ms` as a time; `check_values` has bounded it, this refuses a
+/// profile built without that check.
+fn max_age(profile: &InitialPoseProfile) -> Result<Duration, BadInput> {
+    profile.max_age().ok_or_else(|| {
+        BadInput("initial_pose.max_age_ms: not a time (checked profiles never get here)".into())
+    })
+}
+
 /// What a set gets.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Initial {
@@ -76,11 +104,11 @@ impl InitialPoses {
             InitialPoseProfile::Fixed { x, y, yaw_deg } => {
                 InitialPoses::Fixed(Pose2::new(*x, *y, yaw_deg.to_radians()))
             }
-            InitialPoseProfile::File { path, max_age_ms } => InitialPoses::File {
+            InitialPoseProfile::File { path, .. } => InitialPoses::File {
                 poses: read_pose_file(path)?,
-                max_age_ns: (max_age_ms * 1e6) as u64,
+                max_age_ns: max_age(profile)?.as_nanos() as u64,
             },
-            InitialPoseProfile::Udp { bind, max_age_ms } => {
+            InitialPoseProfile::Udp { bind, .. } => {
                 let socket = UdpSocket::bind(bind)
                     .map_err(|e| BadInput(format!("initial_pose.bind: cannot bind {bind}: {e}")))?;
                 socket
@@ -90,7 +118,7 @@ impl InitialPoses {
                 InitialPoses::Udp {
                     socket,
                     latest: None,
-                    max_age: Duration::from_secs_f64(max_age_ms / 1e3),
+                    max_age: max_age(profile)?,
                     buf: Box::new([0; DATAGRAM]),
                     rejected: 0,
                 }
@@ -150,17 +178,11 @@ fn drain(
 ) {
     loop {
         match socket.recv_from(buf) {
-            Ok((n, from)) => match serde_json::from_slice::<PoseMsg>(&buf[..n]) {
-                Ok(msg) if msg.pose().is_some() => {
-                    *latest = msg.pose().map(|p| (p, clock.now()));
-                }
-                Ok(_) => {
+            Ok((n, from)) => match decode_pose_message(&buf[..n]) {
+                Ok((_, pose)) => *latest = Some((pose, clock.now())),
+                Err(why) => {
                     *rejected += 1;
-                    log::warn!("initial pose from {from}: not finite, ignored ({rejected} so far)");
-                }
-                Err(e) => {
-                    *rejected += 1;
-                    log::warn!("initial pose from {from}: {e}, ignored ({rejected} so far)");
+                    log::warn!("initial pose from {from}: {why}, ignored ({rejected} so far)");
                 }
             },
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return,
@@ -183,11 +205,8 @@ fn read_pose_file(path: &Path) -> anyhow::Result<Vec<(u64, Pose2)>> {
         .filter(|(_, l)| !l.trim().is_empty())
     {
         let at = |why: String| BadInput(format!("{} line {}: {why}", path.display(), i + 1));
-        let msg: PoseMsg = serde_json::from_str(line).map_err(|e| at(e.to_string()))?;
-        let stamp = msg.stamp_ns.ok_or_else(|| at("no stamp_ns".into()))?;
-        let pose = msg
-            .pose()
-            .ok_or_else(|| at("x, y and yaw_deg must be finite".into()))?;
+        let (stamp, pose) = decode_pose_message(line.as_bytes()).map_err(|e| at(e.to_string()))?;
+        let stamp = stamp.ok_or_else(|| at("no stamp_ns".into()))?;
         if poses.last().is_some_and(|(s, _)| *s > stamp) {
             return Err(at(format!("stamp_ns {stamp} is before the line above's")).into());
         }
@@ -276,6 +295,37 @@ mod tests {
             .unwrap()
             .to_string();
             assert!(e.contains(want), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_pose_message_is_finite_or_refused_with_its_reason() {
+        let (stamp, pose) =
+            decode_pose_message(br#"{"stamp_ns": 5, "x": 1.0, "y": -2.0, "yaw_deg": 90.0}"#)
+                .unwrap();
+        assert_eq!(stamp, Some(5));
+        assert!((pose.yaw_rad - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        // JSON has no NaN or infinity: a number past f64 is a syntax error, and the check
+        // behind it is for the degrees-to-radians step and the record types.
+        let nan = PoseMsg {
+            stamp_ns: None,
+            x: f64::NAN,
+            y: 0.0,
+            yaw_deg: 0.0,
+        };
+        assert_eq!(nan.pose(), None);
+        for bad in [
+            &b"{}"[..],
+            b"",
+            b"\xff\xfe",
+            br#"{"x":1,"y":2,"yaw_deg":3,"z":4}"#,
+            br#"{"x": 1e400, "y": 0, "yaw_deg": 0}"#,
+            br#"{"x": NaN, "y": 0, "yaw_deg": 0}"#,
+        ] {
+            assert!(matches!(
+                decode_pose_message(bad),
+                Err(PoseRejected::Syntax(_))
+            ));
         }
     }
 

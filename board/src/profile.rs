@@ -4,6 +4,7 @@
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use bevloc_capture::PixelFormat;
 use serde::Deserialize;
@@ -51,6 +52,30 @@ pub enum SourceProfile {
     },
 }
 
+/// Fastest simulated camera a profile may ask for, sets per second.
+pub const MAX_RATE_HZ: f64 = 1000.0;
+/// Slowest nonzero simulated camera: one set every 100 s. Below it the period would not be a
+/// pace but a stall (and near zero, not a time at all).
+pub const MIN_RATE_HZ: f64 = 0.01;
+/// Oldest an initial pose may be and still be used: one hour. A longer `max_age_ms` is a typo,
+/// not a tolerance (and past about 1.8e19 ms it is no longer a time the loop can hold).
+pub const MAX_POSE_AGE_MS: f64 = 3_600_000.0;
+
+impl SourceProfile {
+    /// The loop's pace: one set per period for a simulated camera with a rate; `None` for a
+    /// camera source (paced by its cameras), a replay or a rate of 0 (as fast as the step
+    /// allows). `check_values` keeps the rate inside `MIN_RATE_HZ..=MAX_RATE_HZ`, so the
+    /// period is always a time.
+    pub fn period(&self) -> Option<Duration> {
+        match *self {
+            SourceProfile::Sim { rate_hz, .. } if rate_hz > 0.0 => {
+                Duration::try_from_secs_f64(1.0 / rate_hz).ok()
+            }
+            _ => None,
+        }
+    }
+}
+
 fn default_tolerance_ms() -> f64 {
     bevloc_capture::DEFAULT_TOLERANCE_NS as f64 / 1e6
 }
@@ -86,6 +111,20 @@ pub enum InitialPoseProfile {
     /// The same JSON objects, one per UDP datagram (GNSS/odometry fusion); each set takes the
     /// newest one received.
     Udp { bind: SocketAddr, max_age_ms: f64 },
+}
+
+impl InitialPoseProfile {
+    /// How old a pose from a file or the UDP stream may be; `None` for the other kinds.
+    /// `check_values` keeps `max_age_ms` inside `(0, MAX_POSE_AGE_MS]`.
+    pub fn max_age(&self) -> Option<Duration> {
+        match *self {
+            InitialPoseProfile::File { max_age_ms, .. }
+            | InitialPoseProfile::Udp { max_age_ms, .. } => {
+                Duration::try_from_secs_f64(max_age_ms / 1e3).ok()
+            }
+            _ => None,
+        }
+    }
 }
 
 /// An initial pose older than this (by stamp for a file, by arrival for UDP) is stale.
@@ -540,11 +579,14 @@ impl Profile {
                 if *frames == 0 {
                     return Err(bad_key(file, "source.frames", "must be at least 1"));
                 }
-                if !(rate_hz.is_finite() && *rate_hz >= 0.0) {
+                if !(*rate_hz == 0.0 || (MIN_RATE_HZ..=MAX_RATE_HZ).contains(rate_hz)) {
                     return Err(bad_key(
                         file,
                         "source.rate_hz",
-                        format!("{rate_hz} is not a rate"),
+                        format!(
+                            "{rate_hz} is not a camera rate (0: unpaced, or \
+                             {MIN_RATE_HZ}..={MAX_RATE_HZ} sets per second)"
+                        ),
                     ));
                 }
             }
@@ -597,11 +639,14 @@ impl Profile {
             }
             InitialPoseProfile::File { max_age_ms, .. }
             | InitialPoseProfile::Udp { max_age_ms, .. } => {
-                if !(max_age_ms.is_finite() && *max_age_ms > 0.0) {
+                if !(*max_age_ms > 0.0 && *max_age_ms <= MAX_POSE_AGE_MS) {
                     return Err(bad_key(
                         file,
                         "initial_pose.max_age_ms",
-                        "must be a positive time",
+                        format!(
+                            "{max_age_ms} must be a positive time of at most {MAX_POSE_AGE_MS} \
+                             (one hour)"
+                        ),
                     ));
                 }
             }
@@ -789,6 +834,36 @@ mod tests {
         assert!(e.contains("output.sigma.lateral_m"), "{e}");
         let e = parse(&format!("{HEAD}{sim}[output.sink]\nkind = \"udp\"\n")).unwrap_err();
         assert!(e.contains("key `output.sink.to`: missing"), "{e}");
+    }
+
+    #[test]
+    fn rates_and_pose_ages_are_times_the_loop_can_hold() {
+        let sim =
+            |rate: &str| format!("{HEAD}[source]\nkind = \"sim\"\nframes = 3\nrate_hz = {rate}\n");
+        let p = Profile::parse(Path::new("/b/p.toml"), &sim("20.0")).unwrap();
+        assert_eq!(p.source.period(), Some(Duration::from_millis(50)));
+        let p = Profile::parse(Path::new("/b/p.toml"), &sim("0.0")).unwrap();
+        assert_eq!(p.source.period(), None);
+        // 1e-300 Hz would be a period of 1e300 s: a Duration panics on it.
+        for bad in ["1e-300", "0.001", "1e6", "-1.0", "inf", "nan"] {
+            let e = parse(&sim(bad)).unwrap_err();
+            assert!(
+                e.contains("key `source.rate_hz`") && e.contains("camera rate"),
+                "{bad}: {e}"
+            );
+        }
+        let udp = |age: &str| {
+            format!(
+                "{HEAD}[source]\nkind = \"sim\"\nframes = 3\n[initial_pose]\nkind = \"udp\"\n\
+                 bind = \"127.0.0.1:0\"\nmax_age_ms = {age}\n"
+            )
+        };
+        let p = Profile::parse(Path::new("/b/p.toml"), &udp("250.0")).unwrap();
+        assert_eq!(p.initial_pose.max_age(), Some(Duration::from_millis(250)));
+        for bad in ["1e300", "3600001.0", "0.0", "-5.0", "nan"] {
+            let e = parse(&udp(bad)).unwrap_err();
+            assert!(e.contains("key `initial_pose.max_age_ms`"), "{bad}: {e}");
+        }
     }
 
     #[test]

@@ -100,12 +100,7 @@ impl Bundle {
             path: manifest_path.clone(),
             source,
         })?;
-        let manifest: Manifest =
-            serde_json::from_str(&text).map_err(|e| BundleError::ManifestSyntax {
-                path: manifest_path.clone(),
-                reason: e.to_string(),
-            })?;
-        check_manifest(&manifest, &manifest_path)?;
+        let manifest = parse_manifest(&text, &manifest_path)?;
         let files = &manifest.files;
         let trunk_path = dir.join(&files.trunk.file);
         let view_path = dir.join(&files.view.file);
@@ -227,6 +222,19 @@ fn field_err(path: &Path, field: &str, reason: String) -> BundleError {
     }
 }
 
+/// Parses `manifest.json` (read from `path`, named in every error) and checks its own
+/// consistency, before any graph is read: what [`Bundle::open`] does first, and what the
+/// manifest fuzz target drives.
+pub fn parse_manifest(text: &str, path: &Path) -> Result<Manifest, BundleError> {
+    let manifest: Manifest =
+        serde_json::from_str(text).map_err(|e| BundleError::ManifestSyntax {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+    check_manifest(&manifest, path)?;
+    Ok(manifest)
+}
+
 /// The manifest's own consistency: format, version, camera count, the trunk and head
 /// interfaces the engine relies on.
 fn check_manifest(m: &Manifest, path: &Path) -> Result<(), BundleError> {
@@ -323,16 +331,27 @@ fn check_manifest(m: &Manifest, path: &Path) -> Result<(), BundleError> {
         .collect();
     expect_named(path, "files.view.inputs", &view.inputs, &view_wanted)?;
     let channels = features.shape.get(1).copied().unwrap_or(0);
-    let cells_per_view = m.warp.topview_rows * m.warp.topview_cols;
+    // Checked: the sizes are the file's, and a product past usize is a bad field, not a panic.
+    let view_cells = m
+        .warp
+        .topview_rows
+        .checked_mul(m.warp.topview_cols)
+        .and_then(|t| t.checked_mul(m.n_cams))
+        .ok_or_else(|| {
+            field_err(
+                path,
+                "warp.topview_rows",
+                format!(
+                    "{} x {} cells per view for {} cameras is not a size",
+                    m.warp.topview_rows, m.warp.topview_cols, m.n_cams
+                ),
+            )
+        })?;
     expect_io(
         path,
         "files.view.outputs",
         &view.outputs,
-        &[(
-            VIEW_OUTPUT,
-            "float32",
-            vec![1, m.n_cams * cells_per_view, channels],
-        )],
+        &[(VIEW_OUTPUT, "float32", vec![1, view_cells, channels])],
     )?;
     let head = &m.files.head;
     let mut head_wanted: Vec<(String, &str, Vec<usize>)> = vec![(
@@ -731,5 +750,23 @@ mod tests {
                 "{outputs:?}: {msg}"
             );
         }
+    }
+
+    #[test]
+    fn view_sizes_past_usize_are_a_field_error_not_a_panic() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../model/artifacts/edge/f32")
+            .join(MANIFEST_FILE);
+        let text = std::fs::read_to_string(&path).unwrap();
+        parse_manifest(&text, &path).unwrap();
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v["warp"]["topview_rows"] = serde_json::json!(usize::MAX / 2);
+        let err = parse_manifest(&v.to_string(), &path).unwrap_err();
+        assert!(
+            matches!(&err, BundleError::ManifestField { field, .. } if field == "warp.topview_rows"),
+            "{err}"
+        );
+        let err = parse_manifest("{\"format\": 1}", &path).unwrap_err();
+        assert!(matches!(err, BundleError::ManifestSyntax { .. }), "{err}");
     }
 }

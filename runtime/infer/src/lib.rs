@@ -21,7 +21,9 @@ pub mod profile;
 mod split;
 pub mod worker;
 
-pub use bundle::{Bundle, DecoderFeed, HeadPlans, MANIFEST_FILE, MAX_CAMS, feature_input};
+pub use bundle::{
+    Bundle, DecoderFeed, HeadPlans, MANIFEST_FILE, MAX_CAMS, feature_input, parse_manifest,
+};
 pub use engine::{HeadRunner, HeadStages, HeadTables, MapInputs, TrunkRunner};
 pub use error::{BundleError, InferError};
 pub use fusion::ViewFusion;
