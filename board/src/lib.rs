@@ -6,11 +6,13 @@
 //! [`run_loop::SimSource`], so the ECU binary links no simulator.
 
 pub mod affinity;
+pub mod alloc_count;
 pub mod args;
 pub mod clock;
 pub mod exit;
 pub mod inputs;
 pub mod machine;
+pub mod output;
 pub mod pipeline;
 pub mod pose_in;
 pub mod pose_out;

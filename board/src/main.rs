@@ -4,9 +4,14 @@
 
 use std::process::ExitCode;
 
+use bevloc_board::alloc_count::CountingAllocator;
 use bevloc_board::args::{ProfileArgs, RunArgs};
 use bevloc_board::{exit, profile_bundle, run_loop};
 use clap::{Parser, Subcommand};
+
+/// Every record carries the allocations the loop made for its set (`bevloc.allocations`).
+#[global_allocator]
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 /// bevloc: visual semantic localisation on the ECU.
 ///

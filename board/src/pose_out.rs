@@ -1,17 +1,12 @@
 //! What `bevloc run` sends per frame set: the fields of ROS 2
 //! `geometry_msgs/PoseWithCovarianceStamped` (header with the images' stamp and the frame id,
-//! pose, 6x6 covariance) plus bevloc's own (status, Δ, latency), as one JSON object; and the
-//! sinks it goes to (stdout, a file, UDP). Every set gives one record, faults included.
-
-use std::fs::File;
-use std::io::Write;
-use std::net::{SocketAddr, UdpSocket};
+//! pose, 6x6 covariance) plus bevloc's own (status, Δ, latency), as one JSON object. Every
+//! set gives one record, faults included; where records go is [`crate::output`].
 
 use bevloc_runtime::{CameraFaultAt, Latency, Pose2, PoseEstimate, Status};
 use serde::Serialize;
 
-use crate::inputs::BadInput;
-use crate::profile::{OutputProfile, Sigma, SinkProfile};
+use crate::profile::{OutputProfile, Sigma};
 
 /// `builtin_interfaces/Time`.
 #[derive(Debug, Serialize)]
@@ -113,6 +108,11 @@ pub struct Extras<'a> {
     pub latency: Option<Latency>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<&'a str>,
+    /// Allocations the loop made since the previous record (capture, step, output; every
+    /// thread), when the binary counts them (`bevloc` does: `alloc_count`). Constant from
+    /// set to set in steady state: the allocation bound, visible in the field.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub allocations: Option<u64>,
 }
 
 /// One output record. Faults carry no `pose`.
@@ -211,6 +211,7 @@ pub fn pose_record<'a>(
             initial_age_ms: None,
             latency: Some(est.latency),
             error: None,
+            allocations: None,
         },
     }
 }
@@ -241,92 +242,8 @@ pub fn fault_record<'a>(
             initial_age_ms,
             latency: None,
             error: Some(error),
+            allocations: None,
         },
-    }
-}
-
-/// Where records go. The line buffer is allocated once; a record is one write.
-pub struct Sink {
-    kind: SinkKind,
-    line: Vec<u8>,
-    /// Records that could not be sent (UDP only: a network fault does not stop the loop).
-    pub failed: u64,
-}
-
-enum SinkKind {
-    Stdout(std::io::Stdout),
-    File(File),
-    Udp(UdpSocket, SocketAddr),
-}
-
-impl Sink {
-    pub fn open(p: &SinkProfile) -> anyhow::Result<Sink> {
-        let kind = match p {
-            SinkProfile::Stdout => SinkKind::Stdout(std::io::stdout()),
-            SinkProfile::File { path } => SinkKind::File(
-                std::fs::OpenOptions::new()
-                    .create(true)
-                    .append(true)
-                    .open(path)
-                    .map_err(|e| {
-                        BadInput(format!(
-                            "output.sink.path: cannot open {}: {e}",
-                            path.display()
-                        ))
-                    })?,
-            ),
-            SinkProfile::Udp { to } => {
-                let any: SocketAddr = if to.is_ipv4() {
-                    "0.0.0.0:0".parse()?
-                } else {
-                    "[::]:0".parse()?
-                };
-                let socket = UdpSocket::bind(any)
-                    .map_err(|e| BadInput(format!("output.sink.to: cannot open a socket: {e}")))?;
-                SinkKind::Udp(socket, *to)
-            }
-        };
-        Ok(Sink {
-            kind,
-            line: Vec::with_capacity(8192),
-            failed: 0,
-        })
-    }
-
-    /// Writes one record. A stdout or file error is returned (the loop stops); a UDP send
-    /// error is logged and counted.
-    pub fn send(&mut self, r: &Record) -> anyhow::Result<()> {
-        self.line.clear();
-        serde_json::to_writer(&mut self.line, r)?;
-        match &mut self.kind {
-            SinkKind::Stdout(out) => {
-                self.line.push(b'\n');
-                let mut lock = out.lock();
-                lock.write_all(&self.line)?;
-                lock.flush()?;
-            }
-            SinkKind::File(f) => {
-                self.line.push(b'\n');
-                f.write_all(&self.line)?;
-            }
-            SinkKind::Udp(socket, to) => {
-                if let Err(e) = socket.send_to(&self.line, *to) {
-                    self.failed += 1;
-                    log::warn!("output to {to}: {e} ({} failed so far)", self.failed);
-                }
-            }
-        }
-        Ok(())
-    }
-
-    /// Makes everything written durable (file: fsync).
-    pub fn flush(&mut self) -> anyhow::Result<()> {
-        match &mut self.kind {
-            SinkKind::Stdout(out) => out.flush()?,
-            SinkKind::File(f) => f.sync_data()?,
-            SinkKind::Udp(..) => {}
-        }
-        Ok(())
     }
 }
 

@@ -13,17 +13,19 @@ use std::time::Duration;
 use anyhow::Context;
 use bevloc_calib::Rig;
 use bevloc_capture::{
-    FrameSet, FrameSource, ReplaySource, StreamSpec, V4l2Camera, V4l2Options, V4l2Source,
+    CameraConfig, CameraOptions, FrameSet, FrameSource, ReplaySource, StreamSpec, V4l2Source,
 };
 use bevloc_map::{BLOB_EXTENSION, CompiledMap, HdMap};
 use bevloc_runtime::{Pose2, PoseEstimate};
 
+use crate::alloc_count;
 use crate::args::RunArgs;
 use crate::clock::SystemClock;
 use crate::inputs::{BadInput, load_map, load_rig};
+use crate::output::Sink;
 use crate::pipeline::{Fault, Pipeline, PoseSink};
 use crate::pose_in::InitialPoses;
-use crate::pose_out::{Sink, fault_record, pose_record};
+use crate::pose_out::{fault_record, pose_record};
 use crate::profile::{OutputProfile, Profile, SourceProfile, load_profile};
 use crate::session::{localizer_compiled, open_bundle};
 
@@ -81,13 +83,10 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
         cov: [0.0; 36],
         last: None,
         counts: Counts::default(),
+        allocs_at: alloc_count::allocations(),
     };
-    let period = match p.source {
-        SourceProfile::Sim { rate_hz, .. } if rate_hz > 0.0 => {
-            Some(Duration::from_secs_f64(1.0 / rate_hz))
-        }
-        _ => None, // a camera source is paced by its cameras, a replay runs flat out
-    };
+    // A camera source is paced by its cameras, a replay runs flat out.
+    let period = p.source.period();
     log::info!(
         "running: {} cameras, model {}, {} thread(s)",
         source.streams().len(),
@@ -109,7 +108,7 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
     let i = end.sets;
     match sink.last {
         Some(p) => log::info!(
-            "{why} after {i} sets ({} poses, {} faults, {} late, {} unsent); last pose x {:.3} m, y {:.3} m, yaw {:.3} deg",
+            "{why} after {i} sets ({} poses, {} faults, {} late, {} undelivered); last pose x {:.3} m, y {:.3} m, yaw {:.3} deg",
             sink.counts.poses,
             sink.counts.faults,
             end.overruns,
@@ -120,7 +119,14 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
         ),
         None => log::info!("{why} after {i} sets; no pose"),
     }
-    Ok(())
+    // The loop went on through the output's failures; the run still says it lost records.
+    match sink.sink.failed {
+        0 => Ok(()),
+        n => Err(anyhow::anyhow!(
+            "{n} of {} records could not be delivered to the output (see the warnings above)",
+            sink.counts.poses + sink.counts.faults
+        )),
+    }
 }
 
 /// The ECU's sink: one record per set, pose or fault, to stdout, a file or UDP.
@@ -131,6 +137,8 @@ struct RecordSink<'a> {
     cov: [f64; 36],
     last: Option<Pose2>,
     counts: Counts,
+    /// The allocation counter at the previous record.
+    allocs_at: Option<u64>,
 }
 
 impl PoseSink for RecordSink<'_> {
@@ -141,8 +149,10 @@ impl PoseSink for RecordSink<'_> {
         initial: Pose2,
         estimates: &[PoseEstimate],
     ) -> anyhow::Result<()> {
+        let allocations = self.allocations_since_last();
         for est in estimates {
-            let record = pose_record(self.output, index, initial, est, &mut self.cov);
+            let mut record = pose_record(self.output, index, initial, est, &mut self.cov);
+            record.bevloc.allocations = allocations;
             self.sink.send(&record)?;
             self.last = Some(est.world_from_vehicle);
             self.counts.poses += 1;
@@ -153,6 +163,7 @@ impl PoseSink for RecordSink<'_> {
     /// A set that is not localized still gets its record: (outcome, age, why); the loop goes
     /// on with the next set.
     fn fault(&mut self, index: u64, set: &FrameSet, fault: Fault) -> anyhow::Result<()> {
+        let allocations = self.allocations_since_last();
         let why = fault.why();
         match &fault {
             Fault::Source(_) | Fault::Step { .. } => log::error!("set {index}: {why}"),
@@ -161,7 +172,7 @@ impl PoseSink for RecordSink<'_> {
             }
             Fault::NoInitial => {}
         }
-        let record = fault_record(
+        let mut record = fault_record(
             self.output,
             index,
             set.stamp_ns,
@@ -169,9 +180,20 @@ impl PoseSink for RecordSink<'_> {
             fault.initial_age_ms(),
             &why,
         );
+        record.bevloc.allocations = allocations;
         self.sink.send(&record)?;
         self.counts.faults += 1;
         Ok(())
+    }
+}
+
+impl RecordSink<'_> {
+    /// The process's allocations since the previous record (or since the sink was made).
+    fn allocations_since_last(&mut self) -> Option<u64> {
+        let now = alloc_count::allocations()?;
+        let since = self.allocs_at.map(|then| now - then);
+        self.allocs_at = Some(now);
+        since
     }
 }
 
@@ -247,9 +269,9 @@ fn open_source(
             tolerance_ms,
             timeout_ms,
         } => {
-            let cams: Vec<V4l2Camera> = cameras
+            let cams: Vec<CameraConfig> = cameras
                 .iter()
-                .map(|c| V4l2Camera {
+                .map(|c| CameraConfig {
                     device: c.device.clone(),
                     spec: StreamSpec {
                         camera: c.name.clone(),
@@ -260,10 +282,10 @@ fn open_source(
                     fps: c.fps,
                 })
                 .collect();
-            let opts = V4l2Options {
+            let opts = CameraOptions {
                 tolerance_ns: (tolerance_ms * 1e6) as u64,
                 timeout: Duration::from_millis(*timeout_ms),
-                ..V4l2Options::default()
+                ..CameraOptions::default()
             };
             // At start a camera that cannot be opened is bad input naming it.
             Box::new(

@@ -74,7 +74,45 @@ fn the_ecu_binary_localizes_a_replay_folder() {
     for (i, r) in recs.iter().enumerate() {
         assert_eq!(r["bevloc"]["set"], i as u64, "{r}");
         assert_eq!(r["bevloc"]["status"], "ok", "{r}");
+        // The binary counts its allocations: every record says how many its set took.
+        assert!(
+            r["bevloc"]["allocations"].as_u64().is_some_and(|n| n > 0),
+            "{r}"
+        );
     }
+}
+
+#[test]
+fn a_full_disk_loses_counted_records_and_the_loop_runs_to_the_end() {
+    // /dev/full: every write fails with ENOSPC, as a file sink on a full disk.
+    let dir = tempfile::tempdir().unwrap();
+    let replay = record(dir.path(), 3);
+    let p = profile(
+        dir.path(),
+        &format!(
+            "[source]\nkind = \"replay\"\ndir = \"{}\"\n",
+            replay.display()
+        ),
+    );
+    let body = std::fs::read_to_string(&p).unwrap().replace(
+        "sink = { kind = \"stdout\" }",
+        "sink = { kind = \"file\", path = \"/dev/full\" }",
+    );
+    assert!(body.contains("/dev/full"), "{body}");
+    std::fs::write(&p, body).unwrap();
+    let out = bevloc(&["run", "--config", s(&p)]);
+    let (_, stderr) = text(&out);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("3 of 3 records could not be delivered"),
+        "{stderr}"
+    );
+    // Warned once, when the failures started, not once per record.
+    assert_eq!(
+        stderr.matches("No space left on device").count(),
+        1,
+        "{stderr}"
+    );
 }
 
 /// The records' localization fields (latency and timing left out).

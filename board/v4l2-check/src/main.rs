@@ -16,7 +16,8 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use bevloc_capture::{
-    Decoder, FrameSet, FrameSource, PixelFormat, StreamSpec, V4l2Camera, V4l2Options, V4l2Source,
+    CameraConfig, CameraOptions, Decoder, FrameSet, FrameSource, PixelFormat, StreamSpec,
+    V4l2Source,
 };
 use bevloc_preprocess::{PreprocessSpec, Resizer};
 use clap::Parser;
@@ -112,11 +113,11 @@ fn run(a: &Args) -> Result<bool, String> {
         .into_iter()
         .find(|f| f.key() == a.format)
         .ok_or_else(|| format!("--format {:?}: expected yuyv, rgb24 or mjpeg", a.format))?;
-    let cams: Vec<V4l2Camera> = a
+    let cams: Vec<CameraConfig> = a
         .devices
         .iter()
         .enumerate()
-        .map(|(i, d)| V4l2Camera {
+        .map(|(i, d)| CameraConfig {
             device: d.clone(),
             spec: StreamSpec {
                 camera: format!("CAM_{i}"),
@@ -127,10 +128,10 @@ fn run(a: &Args) -> Result<bool, String> {
             fps: a.fps,
         })
         .collect();
-    let opts = V4l2Options {
+    let opts = CameraOptions {
         tolerance_ns: (a.tolerance_ms * 1e6) as u64,
         timeout: Duration::from_millis(a.timeout_ms),
-        ..V4l2Options::default()
+        ..CameraOptions::default()
     };
     let resizer =
         Resizer::new(spec_for(a.width, a.height)?, a.width, a.height).map_err(|e| e.to_string())?;
