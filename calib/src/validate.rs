@@ -188,7 +188,17 @@ fn unit_quaternion(
             norm,
         });
     }
-    Ok(UnitQuaternion::from_quaternion(q))
+    // Normalized by one fixed formula (the squares summed in w, x, y, z order, one sqrt, four
+    // divisions) rather than nalgebra's, whose summation order differs: the Python reference
+    // (model/bevloc_model/rig.py) normalizes the same way, so the warp tables of any rig file
+    // are computed from the same bits on both sides (model/scripts/check_warp_random.py).
+    let n = (w * w + x * x + y * y + z * z).sqrt();
+    Ok(UnitQuaternion::new_unchecked(Quaternion::new(
+        w / n,
+        x / n,
+        y / n,
+        z / n,
+    )))
 }
 
 /// Rejects NaN and infinities.

@@ -8,6 +8,7 @@ the native rig JSON.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -31,10 +32,16 @@ def default_rig() -> NDArray[np.float64]:
 
 
 def rig_from_file(path: str | Path) -> NDArray[np.float64]:
-    """A native bevloc rig JSON (``translation_m``, ``rotation_wxyz`` per camera), [C, 7] f64."""
+    """A native bevloc rig JSON (``translation_m``, ``rotation_wxyz`` per camera), [C, 7] f64.
+
+    Each quaternion is normalized exactly as the Rust loader does (``calib/src/validate.rs``:
+    the squares summed in w, x, y, z order, one correctly rounded sqrt, four divisions), so
+    both sides compute the warp tables from the same bits.
+    """
     d = json.loads(Path(path).read_text())
     rows = []
     for cam in d["cameras"]:
-        w, x, y, z = cam["rotation_wxyz"]
-        rows.append([*cam["translation_m"], x, y, z, w])
+        w, x, y, z = (float(v) for v in cam["rotation_wxyz"])
+        n = math.sqrt(w * w + x * x + y * y + z * z)
+        rows.append([*cam["translation_m"], x / n, y / n, z / n, w / n])
     return np.array(rows, dtype=np.float64)

@@ -13,7 +13,7 @@ use std::time::Instant;
 use bevloc_calib::{Rig, WarpSpec, warp_tables};
 use bevloc_capture::{CaptureError, Decoder, FrameSet, MAX_CAMS, StreamSpec};
 use bevloc_core::ErrorKind;
-use bevloc_infer::{Bundle, HeadRunner, HeadTables, InferError, TValue, TrunkRunner};
+use bevloc_infer::{Bundle, HeadRunner, HeadTables, InferError, Manifest, TValue, TrunkRunner};
 use bevloc_map_core::encode::{DATA_SHAPE, ELEMENT_MASK_SHAPE, VECTOR_MASK_SHAPE};
 use bevloc_map_core::{
     BevRange, CompiledMap, HdMap, LocalMap, MapTensorMut, QueryError, encode_into,
@@ -203,9 +203,9 @@ pub struct Localizer {
     variant: String,
 }
 
-/// The warp grids of the manifest, as `bevloc-calib` takes them.
-pub fn warp_spec(b: &Bundle) -> WarpSpec {
-    let (g, t) = (&b.manifest.bev_grid, &b.manifest.warp.topview);
+/// The warp grids of a bundle's manifest, as `bevloc-calib` takes them.
+pub fn warp_spec(m: &Manifest) -> WarpSpec {
+    let (g, t) = (&m.bev_grid, &m.warp.topview);
     WarpSpec {
         bev_x_min: g.x_min,
         bev_x_max: g.x_max,
@@ -319,7 +319,7 @@ impl Localizer {
             // Alternate cameras between lanes: left and right views land on different cores.
             lane_cams[k % lanes].push((k, dec, resizer));
         }
-        let tables = warp_tables(rig, &warp_spec(bundle))?;
+        let tables = warp_tables(rig, &warp_spec(&bundle.manifest))?;
         let head = HeadRunner::new(
             bundle,
             &HeadTables {

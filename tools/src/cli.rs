@@ -51,6 +51,10 @@ pub enum Command {
     /// Where a model bundle spends its time: tract's time per operator for the trunk (one
     /// camera) and the head, on the bundle's golden sample, as a markdown table per graph.
     Profile(ProfileArgs),
+    /// Write a rig's camera-to-BEV warp tables on a model's grids (safetensors: index i64
+    /// [C, 4, N], weight f32 [C, 4, N], coverage f32 [N]) and print the cells each camera
+    /// covers, as one JSON line.
+    Warp(WarpArgs),
     /// Write a procedural town as a Lanelet2 map (.osm) and print its summary, or check a
     /// range of seeds (each generated and loaded back; all must be valid and distinct).
     Town(TownArgs),
@@ -142,6 +146,19 @@ pub struct RigArg {
     /// calib/rigs/nuscenes_like.json of the source tree, if present.
     #[arg(long, value_name = "PATH")]
     pub rig: Option<PathBuf>,
+}
+
+/// `bevloc-host warp`.
+#[derive(Debug, Args)]
+pub struct WarpArgs {
+    #[command(flatten)]
+    pub rig: RigArg,
+    /// Model bundle whose manifest gives the BEV and top-view grids; default: the shipped f32.
+    #[arg(long, value_name = "DIR")]
+    pub model: Option<PathBuf>,
+    /// Output file (safetensors).
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
 }
 
 /// `bevloc-host map`.

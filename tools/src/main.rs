@@ -15,6 +15,7 @@ mod cmd_oracle;
 mod cmd_record;
 mod cmd_render;
 mod cmd_town;
+mod cmd_warp;
 mod overlay;
 mod sim;
 mod topdown;
@@ -61,6 +62,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Run(args) => run_loop::run(&args, Some(&sim::Simulator)),
         Command::Record(args) => cmd_record::run(&args),
         Command::Profile(args) => profile_bundle::run(&args),
+        Command::Warp(args) => cmd_warp::run(&args),
         Command::Town(args) => cmd_town::run(&args),
         Command::Oracle(args) => cmd_oracle::run(&args),
     }
