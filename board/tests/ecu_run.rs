@@ -198,3 +198,88 @@ fn the_ecu_profile_checks_up_to_its_files() {
         "{stderr}"
     );
 }
+
+#[test]
+fn sigterm_during_a_full_disk_and_a_silent_pose_stream_stops_the_binary_cleanly() {
+    // Two faults at once: no initial pose ever arrives (every set `no_initial`) and every
+    // record fails to write (/dev/full). SIGTERM must still end the run between sets, with
+    // the end logged and the lost records counted.
+    let dir = tempfile::tempdir().unwrap();
+    let replay = record(dir.path(), 2);
+    // 5,000 sets over the two recorded ones (stamps advancing): far more than the test waits.
+    let index = replay.join("replay.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&index).unwrap()).unwrap();
+    let base = v["sets"].as_array().unwrap().clone();
+    let sets: Vec<serde_json::Value> = (0..5000u64)
+        .map(|i| {
+            let mut s = base[(i % 2) as usize].clone();
+            let shift = (i / 2) * 2 * 83_333_333;
+            s["stamp_ns"] = (s["stamp_ns"].as_u64().unwrap() + shift).into();
+            for f in s["frames"].as_array_mut().unwrap() {
+                f["stamp_ns"] = (f["stamp_ns"].as_u64().unwrap() + shift).into();
+            }
+            s
+        })
+        .collect();
+    v["sets"] = sets.into();
+    std::fs::write(&index, v.to_string()).unwrap();
+    let p = profile(
+        dir.path(),
+        &format!(
+            "[source]\nkind = \"replay\"\ndir = \"{}\"\n",
+            replay.display()
+        ),
+    );
+    let body = std::fs::read_to_string(&p)
+        .unwrap()
+        .replace(
+            "[initial_pose]\nkind = \"source\"",
+            "[initial_pose]\nkind = \"udp\"\nbind = \"127.0.0.1:0\"",
+        )
+        .replace(
+            "sink = { kind = \"stdout\" }",
+            "sink = { kind = \"file\", path = \"/dev/full\" }",
+        );
+    assert!(body.contains("/dev/full") && body.contains("udp"), "{body}");
+    std::fs::write(&p, body).unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_bevloc"))
+        .args(["run", "--config", s(&p)])
+        .env("RUST_LOG", "info")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "ended before the signal"
+    );
+    let term = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(term.success());
+    let sent = std::time::Instant::now();
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        sent.elapsed() < std::time::Duration::from_secs(30),
+        "a stop hung"
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "records were lost: {stderr}");
+    let end = stderr
+        .lines()
+        .find(|l| l.contains("stopped by signal after"))
+        .unwrap_or_else(|| panic!("{stderr}"));
+    let n: u64 = end
+        .split("after ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("{end}"));
+    assert!((1..5000).contains(&n), "{end}");
+    assert!(
+        stderr.contains(&format!("{n} of {n} records could not be delivered")),
+        "{stderr}"
+    );
+}
