@@ -89,6 +89,22 @@ impl ReplaySource {
             s.validate()?;
         }
         for (i, set) in index.sets.iter().enumerate() {
+            // A frame is a file of this folder: a name with a separator, `..` or an absolute
+            // path would let an index read any file on the ECU.
+            if let Some((c, f)) = set
+                .frames
+                .iter()
+                .enumerate()
+                .find(|(_, f)| !is_plain_file_name(&f.file))
+            {
+                return Err(replay_err(
+                    &path,
+                    format!(
+                        "sets[{i}].frames[{c}].file {:?} is not a file name in the replay folder",
+                        f.file
+                    ),
+                ));
+            }
             if set.frames.len() != index.streams.len() {
                 return Err(replay_err(
                     &path,
@@ -116,6 +132,11 @@ impl ReplaySource {
     pub fn is_empty(&self) -> bool {
         self.index.sets.is_empty()
     }
+}
+
+/// One path component naming a file: not empty, no separator, not `.` or `..`.
+fn is_plain_file_name(name: &str) -> bool {
+    !name.is_empty() && name != "." && name != ".." && !name.contains(['/', '\\', '\0'])
 }
 
 impl FrameSource for ReplaySource {
