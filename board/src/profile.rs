@@ -704,6 +704,19 @@ fn check_camera(
     if c.fps == Some(0) {
         return Err(bad_key(file, &key("fps"), "must be at least 1"));
     }
+    // A device node is named from the root: joined to the profile's folder (as the files
+    // are) "dev/video0" would name a file beside the profile, and left as it is it would be
+    // opened from wherever the binary was started. Either way a typo, so refused.
+    if !c.device.is_absolute() {
+        return Err(bad_key(
+            file,
+            &key("device"),
+            format!(
+                "{:?} is not an absolute path (a device node: /dev/videoN or /dev/v4l/by-path/...)",
+                c.device.display().to_string()
+            ),
+        ));
+    }
     if let Some(j) = before.iter().position(|o| o.name == c.name) {
         return Err(bad_key(
             file,
@@ -791,6 +804,22 @@ mod tests {
             e.contains("cameras[1].device") && e.contains("camera 0"),
             "{e}"
         );
+    }
+
+    /// Found by the profile fuzz target (fuzz/artifacts, 10-minute run of 2026-12-21): a
+    /// relative device (` d/ev/video5`) was neither joined to the profile's folder nor
+    /// refused, so `bevloc run` would have opened it from its working directory.
+    #[test]
+    fn a_relative_v4l2_device_is_refused_naming_the_camera() {
+        let ok = "name = \"CAM_FRONT\"\ndevice = \"/dev/video0\"\nformat = \"yuyv\"\nwidth = 1600\nheight = 900\n";
+        assert!(parse(&v4l2(ok)).is_ok());
+        for bad in [" d/ev/video5", "dev/video0", "video0", ""] {
+            let e = parse(&v4l2(&ok.replace("/dev/video0", bad))).unwrap_err();
+            assert!(
+                e.contains("key `source.cameras[0].device`") && e.contains("not an absolute path"),
+                "{bad:?}: {e}"
+            );
+        }
     }
 
     #[test]
