@@ -13,6 +13,7 @@
 pub mod camera;
 pub mod error;
 pub mod formats;
+pub mod ipm;
 pub mod rig;
 mod validate;
 pub mod warp;
@@ -23,6 +24,7 @@ mod default_rig;
 pub use camera::{Camera, Distortion, Intrinsics, MIN_DEPTH_M};
 pub use error::CalibError;
 pub use formats::Format;
+pub use ipm::{IPM_MIN_DEPTH_M, IpmSpec, ipm_tables};
 pub use rig::{DEFAULT_RIG_JSON, Rig, default_rig_path};
 pub use validate::{
     MAX_AXIS_ELEVATION_DEG, MAX_PLAUSIBLE_HEIGHT_M, QUATERNION_NORM_TOLERANCE, SAME_PLACE_M,

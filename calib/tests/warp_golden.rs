@@ -1,4 +1,5 @@
-//! Bit-exact parity of the Rust warp tables with the Python reference `warp_tables_numpy`.
+//! Bit-exact parity of the Rust warp tables with the Python reference `warp_tables_numpy`,
+//! and of the IPM tables with `bevloc_model.ipm.ipm_tables_numpy` (`ipm_rigs`).
 //!
 //! `tests/data/warp_golden.json` is written by `model/scripts/write_warp_golden.py`: for each
 //! rig it holds the exact `vehicle_from_camera` rows (tx, ty, tz, qx, qy, qz, qw), the SHA-256
@@ -6,7 +7,10 @@
 
 use std::path::Path;
 
-use bevloc_calib::{Rig, WarpSpec, WarpTables, warp_tables, warp_tables_from_poses};
+use bevloc_calib::{
+    Camera, Distortion, Intrinsics, IpmSpec, Rig, WarpSpec, WarpTables, ipm_tables, warp_tables,
+    warp_tables_from_poses,
+};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use serde_json::Value;
 use sha2::{Digest, Sha256};
@@ -147,4 +151,69 @@ fn loaded_default_rig_gives_the_golden_tables() {
     let rig = Rig::load(bevloc_calib::default_rig_path()).unwrap();
     let t = warp_tables(&rig, &WarpSpec::EDGE).unwrap();
     assert_matches(&t, &g["rigs"][0]);
+}
+
+fn ipm_spec(g: &Value) -> IpmSpec {
+    let u = |k: &str| g["ipm"][k].as_u64().unwrap();
+    IpmSpec {
+        grid: WarpSpec::EDGE,
+        feat_rows: u("feat_rows") as usize,
+        feat_cols: u("feat_cols") as usize,
+        stride: u("stride") as u32,
+    }
+}
+
+/// The golden rig's cameras as the model sees them: its poses and model-input intrinsics.
+fn model_cameras(rig: &Value) -> Vec<Camera> {
+    poses(rig)
+        .into_iter()
+        .zip(rig["intrinsics"].as_array().unwrap())
+        .map(|(pose, k)| {
+            let k: Vec<f64> = k
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
+            Camera {
+                name: "golden".into(),
+                width: 320,
+                height: 128,
+                intrinsics: Intrinsics {
+                    fx: k[0],
+                    fy: k[1],
+                    cx: k[2],
+                    cy: k[3],
+                },
+                distortion: Distortion::None,
+                vehicle_from_camera: pose,
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn ipm_tables_match_python_bit_for_bit() {
+    let g = golden();
+    let rigs = g["ipm_rigs"].as_array().unwrap();
+    assert_eq!(rigs.len(), 2);
+    for rig in rigs {
+        let t = ipm_tables(&model_cameras(rig), &ipm_spec(&g)).unwrap();
+        assert_matches(&t, rig);
+    }
+}
+
+#[test]
+fn the_loaded_rig_cropped_and_resized_gives_the_golden_ipm_tables() {
+    // The runtime path: Rig::load, the edge crop (rows 260..900 of 1600 x 900, to 320 x 128),
+    // then the IPM on those cameras: the intrinsics the crop gives are the training's.
+    let g = golden();
+    let rig = Rig::load(bevloc_calib::default_rig_path()).unwrap();
+    let cams: Vec<Camera> = rig
+        .cameras
+        .iter()
+        .map(|c| c.cropped_resized(0, 260, 1600, 640, 320, 128))
+        .collect();
+    let t = ipm_tables(&cams, &ipm_spec(&g)).unwrap();
+    assert_matches(&t, &g["ipm_rigs"][0]);
 }

@@ -18,7 +18,7 @@ import numpy as np
 from .config import model_config_from_dict
 from .data import BevlocDataset
 from .onnx_runner import OnnxPair
-from .warp import WarpSpec, warp_tables_numpy
+from .view_tables import view_spec, view_tables
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -33,9 +33,9 @@ def main(argv: list[str] | None = None) -> int:
     for folder in args.onnx:
         for th in args.threads:
             p = OnnxPair.open(folder, threads=th)
-            spec = WarpSpec.from_model(model_config_from_dict(p.manifest["model_config"]))
+            spec = view_spec(model_config_from_dict(p.manifest["model_config"]))
             t0 = time.perf_counter()
-            t = warp_tables_numpy(it["vehicle_from_camera"], spec)
+            t = view_tables(spec, it["vehicle_from_camera"], it["intrinsics"])
             tables_ms = (time.perf_counter() - t0) * 1e3
             trunk, head = [], []
             for i in range(3 + args.frames):

@@ -227,6 +227,10 @@ class ModelConfig:
     # over (yaw, x, y) hypotheses (MatchingConfig), trained on the likelihood of the true cell.
     pose_head: str = "regression"
     matching: MatchingConfig = field(default_factory=MatchingConfig)
+    # "linear": the View Relation Module, one Linear per camera from the trunk's 1/16 cells to a
+    # top view (the paper's, network/view.py); "ipm": each BEV cell's ground point projected
+    # into each camera and the trunk's 1/8 features read there (bevloc_model/ipm.py).
+    view: str = "linear"
     map_elements: int = 32
     map_vectors: int = 128
     map_attrs: int = 8
@@ -501,6 +505,10 @@ def validate_model_config(cfg: ModelConfig, source: str) -> None:
     _ = (cfg.bev.rows, cfg.bev.cols, cfg.topview.rows, cfg.topview.cols)
     if any(v <= 0 for v in cfg.target_range):
         fail("target_range values must be positive")
+    if cfg.view not in ("linear", "ipm"):
+        fail(f"view: '{cfg.view}' is not one of linear, ipm")
+    if cfg.view == "ipm" and (cfg.trunk.kind != "plain" or cfg.pose_head != "matching"):
+        fail("view = \"ipm\" needs trunk.kind = \"plain\" (its 1/8 stage) and pose_head = \"matching\"")
     if cfg.pose_head not in ("regression", "matching"):
         fail(f"pose_head: '{cfg.pose_head}' is not one of regression, matching")
     mc = cfg.matching

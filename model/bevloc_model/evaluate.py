@@ -42,7 +42,7 @@ from .inference import PairView, loader, predict
 from .manifest import command_line, write_json
 from .metrics import pose_errors, report, summarize
 from .onnx_runner import OnnxPair
-from .warp import WarpSpec, warp_tables_numpy
+from .view_tables import ViewSpec, view_spec, view_tables
 
 # map attribute layout (model/README.md): x/y normalised by 30 m / 15 m; class code index/4.
 X_HALF, Y_HALF = 30.0, 15.0
@@ -79,12 +79,12 @@ def lane_centre_prior(m: np.ndarray, vm: np.ndarray) -> np.ndarray:
                      float(np.clip(0.5 * (ang[il] + ang[ir]), -math.radians(2.0), math.radians(2.0)))])
 
 
-def _onnx_predict(pair: OnnxPair, view: PairView, spec: WarpSpec, progress: Callable[[int], None]) -> dict[str, np.ndarray]:
+def _onnx_predict(pair: OnnxPair, view: PairView, spec: ViewSpec, progress: Callable[[int], None]) -> dict[str, np.ndarray]:
     preds, sigmas, targets, cues = [], [], [], []
     with_sigma = pair.has_sigma()
     for j in range(len(view)):
         it = {k: v.numpy() for k, v in view[j].items()}
-        t = warp_tables_numpy(it["vehicle_from_camera"], spec)
+        t = view_tables(spec, it["vehicle_from_camera"], it["intrinsics"])
         feeds = pair.head_feeds(pair.features(it["images"]), t, it["map"], it["element_mask"], it["vector_mask"])
         if with_sigma:
             d, sg = pair.head.run(["delta", "sigma"], feeds)
@@ -184,13 +184,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.checkpoint:
             model, ck = load_model(args.checkpoint)
             cfg = model.cfg
-            spec = model.warp_spec
+            spec = view_spec(model.cfg)
         else:
             pair = OnnxPair.open(args.onnx)
             from .config import model_config_from_dict
 
             cfg = model_config_from_dict(pair.manifest["model_config"], str(args.onnx / "manifest.json"))
-            spec = WarpSpec.from_model(cfg)
+            spec = view_spec(cfg)
         ds = BevlocDataset(args.data, expect_cams=cfg.input.n_cams, expect_image_hw=(cfg.input.image_h, cfg.input.image_w))
     except (CheckpointError, DatasetError, OSError, json.JSONDecodeError) as err:
         print(f"error: {err}", file=sys.stderr)

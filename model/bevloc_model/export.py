@@ -38,8 +38,8 @@ from .manifest import build_manifest, publish, write_golden, write_json
 from .network import BevLocator, build_model
 from .onnx_runner import (HEAD_BEV_INPUT, HEAD_MAP_INPUTS, HEAD_OUTPUT, HEAD_SIGMA_OUTPUT, TRUNK_INPUT, TRUNK_OUTPUT, VIEW_OUTPUT,
                           OnnxPair, feature_name, session)
-from .rig import default_rig
-from .warp import warp_tables_numpy
+from .rig import default_intrinsics, default_rig
+from .view_tables import view_spec, view_tables
 
 OPSET = 17
 FORBIDDEN_OPS = ("GridSample",)
@@ -157,7 +157,7 @@ def sample_inputs(model: BevLocator, data: Path | None, count: int, seed: int) -
         m, em, vm = random_map(1, cfg, tg)
         out.append({"images": g.integers(0, 256, (cfg.input.n_cams, cfg.input.image_h, cfg.input.image_w, 3),
                                          dtype=np.uint8),
-                    "vehicle_from_camera": default_rig(), "map": m[0].numpy(), "element_mask": em[0].numpy(),
+                    "vehicle_from_camera": default_rig(), "intrinsics": default_intrinsics(), "map": m[0].numpy(), "element_mask": em[0].numpy(),
                     "vector_mask": vm[0].numpy(), "target": np.zeros(3, np.float32)})
     return out
 
@@ -167,7 +167,7 @@ def torch_reference(model: BevLocator, s: dict[str, np.ndarray]) -> tuple[list[n
     """Feature maps and delta of one input, in f32 eval mode, the way the graphs compute them."""
     model.eval()
     feats = [model.trunk(torch.from_numpy(_trunk_in(model, s["images"][c]))) for c in range(model.cfg.input.n_cams)]
-    t = warp_tables_numpy(s["vehicle_from_camera"], model.warp_spec)
+    t = view_tables(view_spec(model.cfg), s["vehicle_from_camera"], s.get("intrinsics"))
     args = [*feats, torch.from_numpy(t.index[None]), torch.from_numpy(t.weight[None]),
             torch.from_numpy(t.coverage[None]), torch.from_numpy(s["map"][None]),
             torch.from_numpy(s["element_mask"][None]), torch.from_numpy(s["vector_mask"][None])]
@@ -192,7 +192,7 @@ def parity(model: BevLocator, pair: OnnxPair, samples: list[dict[str, np.ndarray
         f_t, d_t = torch_reference(model, s)
         f_o = pair.features(s["images"])
         feat_err = max(feat_err, max(float(np.abs(a - b).max()) for a, b in zip(f_t, f_o)))
-        t = warp_tables_numpy(s["vehicle_from_camera"], model.warp_spec)
+        t = view_tables(view_spec(model.cfg), s["vehicle_from_camera"], s.get("intrinsics"))
         # The head's parity is judged on the same (torch) features, so trunk and head errors
         # do not mix; the end-to-end ONNX delta is reported as well.
         d_o = pair.delta(pair.head_feeds(f_t, t, s["map"], s["element_mask"], s["vector_mask"]))
@@ -212,12 +212,14 @@ def golden_arrays(model_or_none: BevLocator | None, pair: OnnxPair, samples: lis
         "element_mask", "vector_mask", "bev", "delta", "target")}
     torch_deltas = []
     for s in samples:
-        t = warp_tables_numpy(s["vehicle_from_camera"], spec)
+        t = view_tables(spec, s["vehicle_from_camera"], s.get("intrinsics"))
         f = pair.features(s["images"])
         feeds = pair.head_feeds(f, t, s["map"], s["element_mask"], s["vector_mask"])
         d = pair.delta(feeds)
         if pair.has_sigma():
             rows.setdefault("sigma", []).append(pair.sigma(feeds))
+        if "intrinsics" in s:  # the IPM's tables depend on them
+            rows.setdefault("intrinsics", []).append(np.asarray(s["intrinsics"], np.float64))
         for key, v in (("images", s["images"]), ("vehicle_from_camera", s["vehicle_from_camera"]),
                        ("warp_index", t.index), ("warp_weight", t.weight), ("coverage", t.coverage),
                        ("features", np.concatenate(f, axis=0)), ("map", s["map"]),
@@ -284,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
             if not err <= args.tol:
                 raise ExportError(f"parity failed: max |delta_torch - delta_onnx| = {err:.3e} > {args.tol:g} "
                                   f"over {par['samples']} samples; nothing written")
-            golden = golden_arrays(model, pair, samples[: args.golden_samples], model.warp_spec)
+            golden = golden_arrays(model, pair, samples[: args.golden_samples], view_spec(model.cfg))
             write_golden(tmp / "golden.safetensors", golden, {"bevloc": json.dumps(
                 {"format": "bevloc-golden", "variant": "f32", "samples": args.golden_samples,
                  "data": str(args.data) if args.data else "random"})})

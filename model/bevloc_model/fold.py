@@ -85,6 +85,19 @@ def fold_input_norm(trunk: Trunk) -> FoldedTrunk:
     h, w = trunk.input_cfg.image_h, trunk.input_cfg.image_w
     zero = torch.zeros(1, 3, h, w)
     correction = conv(zero * scale + shift) - folded(zero)
+    if getattr(trunk.backbone, "fine_tap", None) is not None:  # the IPM's two-stage output
+        return FoldedTrunk(folded, correction, block[2], _FromLayer(trunk.backbone, 1)).eval()
     rest = nn.Sequential(*list(body.children())[1:])
     tail = trunk.backbone.out
     return FoldedTrunk(folded, correction, block[2], nn.Sequential(rest, tail)).eval()
+
+
+class _FromLayer(nn.Module):
+    """A plain trunk from layer ``start`` on (``PlainTrunk.forward_from``)."""
+
+    def __init__(self, backbone: nn.Module, start: int) -> None:
+        super().__init__()
+        self.backbone, self.start = backbone, start
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.backbone.forward_from(x, self.start)  # type: ignore[operator]

@@ -28,7 +28,7 @@ def forward_batch(model: BevLocator | torch.nn.Module, batch: dict[str, torch.Te
                   with_aux: bool = False) -> HeadOutput:
     """The model on a collated batch (already on the model's device)."""
     core: BevLocator = model.module if hasattr(model, "module") else model  # type: ignore[assignment]
-    tables = core.tables(batch["vehicle_from_camera"])
+    tables = core.tables(batch["vehicle_from_camera"], batch.get("intrinsics"))
     with autocast(batch["images"].device, bf16):
         return model(batch["images"], batch["vehicle_from_camera"], batch["map"], batch["element_mask"],
                      batch["vector_mask"], with_aux=with_aux, tables=tables)

@@ -20,19 +20,19 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from .config import ModelConfig, load_model_config, parse_overrides
 from .network import BevLocator, build_model
-from .warp import warp_tables_torch
 
 
 def example_head_inputs(model: BevLocator, batch: int = 1, seed: int = 0) -> tuple[torch.Tensor, ...]:
     """Random but well-formed head inputs (feature maps, the default rig's tables, a map)."""
-    from .rig import default_rig
+    from .rig import default_intrinsics, default_rig
 
     cfg = model.cfg
     g = torch.Generator().manual_seed(seed)
     h, w = model.feat_hw
-    feats = tuple(torch.rand(batch, cfg.trunk.out_channels, h, w, generator=g) for _ in range(cfg.input.n_cams))
+    feats = tuple(torch.rand(batch, model.trunk.out_channels, h, w, generator=g) for _ in range(cfg.input.n_cams))
     vfc = torch.from_numpy(default_rig()).expand(batch, -1, -1).contiguous()
-    t = warp_tables_torch(vfc, model.warp_spec)
+    intr = torch.from_numpy(default_intrinsics()).expand(batch, -1, -1).contiguous()
+    t = model.tables(vfc, intr)
     m, em, vm = random_map(batch, cfg, g)
     return (*feats, t.index, t.weight, t.coverage, m, em, vm)
 

@@ -24,6 +24,7 @@ from safetensors.numpy import save_file
 
 from .config import ModelConfig, to_dict
 from .digest import sha256
+from .ipm import MIN_DEPTH_M, IpmSpec
 from .map_encode import ATTRIBUTES, ATTRS, MAX_ELEMENTS, MAX_VECTORS
 
 MANIFEST_FORMAT = "bevloc-model-manifest"
@@ -128,6 +129,7 @@ def build_manifest(variant: str, folder: Path, cfg: ModelConfig, feat_shape: tup
     inp = cfg.input
     meta = (data_index or {}).get("meta", {})
     b, t = cfg.bev, cfg.topview
+    ipm = IpmSpec.from_model(cfg) if cfg.view == "ipm" else None
     return {
         "format": MANIFEST_FORMAT,
         "version": MANIFEST_VERSION,
@@ -152,7 +154,11 @@ def build_manifest(variant: str, folder: Path, cfg: ModelConfig, feat_shape: tup
                      "rows": b.rows, "cols": b.cols,
                      "layout": "row r: x = x_max - (r + 0.5) cell (row 0 ahead); col c: y = y_max - (c + 0.5) cell"},
         "warp": {"spec": "docs/formats/warp-tables.md", "topview": to_dict(t),
-                 "topview_rows": t.rows, "topview_cols": t.cols,
+                 # With the IPM view the "top views" are the feature maps themselves (T = h * w).
+                 "topview_rows": ipm.feat_rows if ipm else t.rows, "topview_cols": ipm.feat_cols if ipm else t.cols,
+                 "view": cfg.view,
+                 **({"ipm": {"feat_rows": ipm.feat_rows, "feat_cols": ipm.feat_cols, "stride": ipm.stride,
+                             "min_depth_m": MIN_DEPTH_M}} if ipm else {}),
                  "warp_index": {"dtype": "int64", "shape": [1, inp.n_cams, 4, b.rows * b.cols]},
                  "warp_weight": {"dtype": "float32", "shape": [1, inp.n_cams, 4, b.rows * b.cols]},
                  "coverage": {"dtype": "float32", "shape": [1, b.rows * b.cols]}},

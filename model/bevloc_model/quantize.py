@@ -38,7 +38,7 @@ from .config import model_config_from_dict
 from .data import BevlocDataset, DatasetError, all_pairs
 from .manifest import build_manifest, publish, write_golden, write_json
 from .onnx_runner import OnnxPair, session
-from .warp import WarpSpec, warp_tables_numpy
+from .view_tables import ViewSpec, view_spec, view_tables
 
 # No Gemm: QOperator writes a quantized Gemm as QGemm (com.microsoft), which tract cannot
 # read; the only Gemms left unfused are the pose head's two small Linears (about 33k MACs).
@@ -103,11 +103,11 @@ def view_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]]) 
         yield pair.view_feeds(pair.features(ds.read(i, ("images",))["images"]))
 
 
-def head_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], spec: WarpSpec
+def head_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], spec: ViewSpec
                ) -> Iterator[dict[str, np.ndarray]]:
     for p in pairs:
         it = {k: v.numpy() for k, v in ds[p].items()}
-        t = warp_tables_numpy(it["vehicle_from_camera"], spec)
+        t = view_tables(spec, it["vehicle_from_camera"], it["intrinsics"])
         yield pair.head_feeds(pair.features(it["images"]), t, it["map"], it["element_mask"], it["vector_mask"])
 
 
@@ -141,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {f32}/manifest.json: {e} (run bevloc_model.export first)", file=sys.stderr)
         return 1
     cfg = model_config_from_dict(man["model_config"], str(f32 / "manifest.json"))
-    spec = WarpSpec.from_model(cfg)
+    spec = view_spec(cfg)
     try:
         ds = BevlocDataset(args.data, expect_cams=cfg.input.n_cams, expect_image_hw=(cfg.input.image_h, cfg.input.image_w))
     except DatasetError as e:
@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
             diffs, golden_rows = [], []
             for p in check:
                 it = {k: v.numpy() for k, v in ds[p].items()}
-                t = warp_tables_numpy(it["vehicle_from_camera"], spec)
+                t = view_tables(spec, it["vehicle_from_camera"], it["intrinsics"])
                 d_ref = ref.delta(ref.head_feeds(ref.features(it["images"]), t, it["map"], it["element_mask"],
                                                  it["vector_mask"]))
                 d_q = q.delta(q.head_feeds(q.features(it["images"]), t, it["map"], it["element_mask"], it["vector_mask"]))

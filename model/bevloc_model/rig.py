@@ -26,6 +26,18 @@ _DEFAULT = (
 CAMERA_NAMES = ('CAM_FRONT_LEFT', 'CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_BACK_LEFT', 'CAM_BACK', 'CAM_BACK_RIGHT')
 
 
+# (fx, fy, cx, cy) of each camera of the default rig as the model sees it: the 1600 x 900
+# image cropped to rows 260..900 and resized to 320 x 128 (calib's `Camera::cropped_resized`;
+# a dataset's index.json `meta.cameras`).
+_DEFAULT_INTRINSICS = tuple((253.2, 253.2, 162.8, 45.8) if name != "CAM_BACK" else (160.0, 160.0, 162.8, 45.8)
+                            for name in CAMERA_NAMES)
+
+
+def default_intrinsics() -> NDArray[np.float64]:
+    """[6, 4] f64: the default rig's model-input intrinsics (fx, fy, cx, cy), in rig order."""
+    return np.array(_DEFAULT_INTRINSICS, dtype=np.float64)
+
+
 def default_rig() -> NDArray[np.float64]:
     """[6, 7] f64: the nominal nuscenes_like rig."""
     return np.array(_DEFAULT, dtype=np.float64)

@@ -49,18 +49,19 @@ ONE_SIGMA = 0.6827
 class MapPairs(Dataset[dict[str, torch.Tensor]]):
     """(sample, key) -> cached BEV, map tensors, target, has_cue (no images decoded)."""
 
-    def __init__(self, data: str | Path, bev: str | Path, seed: int) -> None:
+    def __init__(self, data: str | Path, bev: str | Path, seed: int, limit: int | None = None) -> None:
         self.reader = DatasetReader(data, mode="auto", seed=seed)
         self.bev_dir = Path(bev)
         self.cache = BevCache(bev)
-        self.count = min(len(self.reader), self.cache.count)
+        self.limit = len(self.reader) if limit is None else min(limit, len(self.reader))
+        self.count = min(self.limit, self.cache.count)
         if self.count == 0:
             raise ValueError(f"{bev}: no cached BEV grids for {data}")
 
     def cached(self) -> int:
         """Samples cached now (the cache may still be growing)."""
         done = int(json.loads((self.bev_dir / "meta.json").read_text())["done"])
-        return min(len(self.reader), done)
+        return min(self.limit, done)
 
     def __len__(self) -> int:
         return self.count
@@ -244,6 +245,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--init", help="imported front end (import_onnx) or any matching checkpoint")
     ap.add_argument("--pose-head", choices=("matching", "regression"), default=None,
                     help="with --init: the head to train (default: the init file's)")
+    ap.add_argument("--view", choices=("linear", "ipm"), default=None,
+                    help="with --init: the view module (default: the init file's); ipm needs an IPM "
+                         "cache (bevloc_model.ipm_cache) as --train-bev and --val-bev")
     ap.add_argument("--resume", help="a last.pt or committed checkpoint to continue from")
     ap.add_argument("--train", required=True)
     ap.add_argument("--train-bev", required=True)
@@ -258,6 +262,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --resume: a fresh warm-up and cosine schedule of --total-samples from the "
                          "resumed position (a run that ended on the schedule's floor learns again)")
     ap.add_argument("--max-samples", type=int, default=None, help="stop after this many (the A/B's equal budget)")
+    ap.add_argument("--train-limit", type=int, default=None,
+                    help="train on the first N samples only (an A/B on the same data while a cache grows)")
     ap.add_argument("--mean-weight", type=float, default=1.0)
     ap.add_argument("--val-every-min", type=float, default=10.0)
     ap.add_argument("--val-max", type=int, default=1000)
@@ -282,9 +288,18 @@ def main(argv: list[str] | None = None) -> int:
     mc = dict(ck["model_config"])
     if a.pose_head is not None and not a.resume:
         mc["pose_head"] = a.pose_head
+    if a.view is not None and not a.resume:
+        mc["view"] = a.view
     cfg: ModelConfig = model_config_from_dict(mc, f"{src}:model_config")
     model = build_model(cfg)
-    missing, unexpected = model.load_state_dict(ck["model"], strict=False)
+    weights = ck["model"]
+    if cfg.view != ck["model_config"].get("view", "linear"):
+        # Another view module: the trunk carries over; the View Relation weights have no
+        # place, and the heads that read the BEV (seg, matching) see other channels.
+        own = model.state_dict()
+        weights = {k: v for k, v in weights.items() if k in own and own[k].shape == v.shape}
+        print(f"view {cfg.view}: {len(ck['model']) - len(weights)} tensors of {src} left out")
+    missing, unexpected = model.load_state_dict(weights, strict=False)
     if unexpected:
         print(f"error: {src}: weights the model does not have: {unexpected[:5]}", file=sys.stderr)
         return 2
@@ -303,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
     elif missing:
         print(f"initialised from {src}; fresh: {len(missing)} tensors (the head)")
 
-    train = MapPairs(a.train, a.train_bev, a.seed)
+    train = MapPairs(a.train, a.train_bev, a.seed, a.train_limit)
     val = MapPairs(a.val, a.val_bev, a.seed)
     grid = Grid.of(cfg)
     sampler = FreshPairs(train.cached, a.seed, state["epoch"], state["start"])

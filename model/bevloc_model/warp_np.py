@@ -110,7 +110,16 @@ def topview_coords_numpy(
 def warp_tables_numpy(vfc: NDArray[np.float64], spec: WarpSpec) -> WarpTablesNp:
     """The reference tables for one rig ``[C, 7]`` or a batch ``[B, C, 7]`` (see README)."""
     rho, kap, inside = topview_coords_numpy(vfc, spec)
-    tv_rows, tv_cols = spec.topview.rows, spec.topview.cols
+    return bilinear_taps_numpy(rho, kap, inside, spec.topview.rows, spec.topview.cols)
+
+
+def bilinear_taps_numpy(
+    rho: NDArray[np.float64], kap: NDArray[np.float64], inside: NDArray[np.bool_], rows: int, cols: int
+) -> WarpTablesNp:
+    """Four bilinear taps per cell into ``C`` stacked ``rows x cols`` grids from continuous
+    (row, col) ``[..., C, N]``; cells not ``inside`` get index 0 and weight 0. Shared by the
+    top-view warp and the IPM (:mod:`bevloc_model.ipm`)."""
+    tv_rows, tv_cols = rows, cols
     n_cams = rho.shape[-2]
     rho = np.where(inside, rho, 0.0)
     kap = np.where(inside, kap, 0.0)

@@ -115,3 +115,32 @@ def test_paper_config_exports(tmp_path: Path) -> None:
     man = json.loads((out / "f32" / "manifest.json").read_text())
     assert man["files"]["trunk"]["inputs"][0]["shape"] == [1, 270, 480, 3]
     assert man["feature_map"]["shape"] == [1, 64, 17, 30]
+
+
+def test_an_ipm_model_exports_with_parity(tmp_path: Path, edge_cfg, synth_data: Path) -> None:
+    """The IPM view (bevloc_model/ipm.py) through the same export: the view graph returns the
+    feature maps stacked cell-major, the manifest names the view and the feature grid, and the
+    golden tables are the IPM reference of each sample's rig and intrinsics."""
+    import dataclasses
+
+    from bevloc_model.ipm import IpmSpec, ipm_tables_numpy
+
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(edge_cfg, view="ipm", pose_head="matching")
+    ck = tmp_path / "ipm.pt"
+    save_atomic({**model_payload(build_model(cfg)), "kind": "model"}, ck)
+    out = tmp_path / "exp"
+    assert export_main(["--checkpoint", str(ck), "--data", str(synth_data), "--out", str(out),
+                        "--parity-samples", "2", "--golden-samples", "2"]) == 0
+    man = json.loads((out / "f32" / "manifest.json").read_text())
+    assert man["parity"]["passed"]
+    assert man["warp"]["view"] == "ipm"
+    assert man["warp"]["ipm"] == {"feat_rows": 16, "feat_cols": 40, "stride": 8, "min_depth_m": 0.5}
+    assert (man["warp"]["topview_rows"], man["warp"]["topview_cols"]) == (16, 40)
+    assert man["feature_map"]["shape"] == [1, 48 + 32, 16, 40]
+    assert man["files"]["view"]["outputs"][0]["shape"] == [1, 6 * 16 * 40, 80]
+    gold = load_file(str(out / "f32" / "golden.safetensors"))
+    for s in range(gold["images"].shape[0]):
+        t = ipm_tables_numpy(gold["vehicle_from_camera"][s], gold["intrinsics"][s], IpmSpec.from_model(cfg))
+        np.testing.assert_array_equal(t.index, gold["warp_index"][s])
+        np.testing.assert_array_equal(t.weight, gold["warp_weight"][s])

@@ -14,7 +14,9 @@ pub use bevloc_infer::worker;
 
 pub use bevloc_capture as capture;
 pub use bevloc_infer as infer;
-pub use localizer::{Localizer, LocalizerOptions, SetupError, StepError, bev_range, warp_spec};
+pub use localizer::{
+    Localizer, LocalizerOptions, SetupError, StepError, bev_range, view_tables, warp_spec,
+};
 pub use pose::{
     CameraFault, CameraFaultAt, Latency, Pose2, PoseEstimate, Status, error_in_vehicle, isometry,
     pose2, refine, relative,

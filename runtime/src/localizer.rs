@@ -10,10 +10,15 @@
 
 use std::time::Instant;
 
-use bevloc_calib::{Rig, WarpSpec, warp_tables};
+use bevloc_calib::{
+    CalibError, Camera, IPM_MIN_DEPTH_M, IpmSpec, Rig, WarpSpec, WarpTables, ipm_tables,
+    warp_tables,
+};
 use bevloc_capture::{CaptureError, Decoder, FrameSet, MAX_CAMS, StreamSpec};
 use bevloc_core::ErrorKind;
-use bevloc_infer::{Bundle, HeadRunner, HeadTables, InferError, Manifest, TValue, TrunkRunner};
+use bevloc_infer::{
+    Bundle, HeadRunner, HeadTables, InferError, Manifest, TValue, TrunkRunner, ViewKind,
+};
 use bevloc_map_core::encode::{DATA_SHAPE, ELEMENT_MASK_SHAPE, VECTOR_MASK_SHAPE};
 use bevloc_map_core::{
     BevRange, CompiledMap, HdMap, LocalMap, MapTensorMut, QueryError, encode_into,
@@ -219,6 +224,42 @@ pub fn warp_spec(m: &Manifest) -> WarpSpec {
     }
 }
 
+/// The view fusion's tables for a rig, as the bundle's view module needs them: from the
+/// extrinsics (`linear`), or from the extrinsics and the cameras as the model sees them,
+/// cropped and resized by the manifest's `normalization.preprocess` (`ipm`).
+pub fn view_tables(rig: &Rig, m: &Manifest) -> Result<WarpTables, CalibError> {
+    let grid = warp_spec(m);
+    if m.warp.view == ViewKind::Linear {
+        return warp_tables(rig, &grid);
+    }
+    let ipm = m.warp.ipm.ok_or_else(|| CalibError::BadWarpSpec {
+        field: "warp.ipm",
+        reason: "view is ipm but the manifest gives no feature map".into(),
+    })?;
+    if ipm.min_depth_m != IPM_MIN_DEPTH_M {
+        return Err(CalibError::BadWarpSpec {
+            field: "warp.ipm.min_depth_m",
+            reason: format!(
+                "the model was trained reading ground from {} m, this runtime reads from {IPM_MIN_DEPTH_M} m",
+                ipm.min_depth_m
+            ),
+        });
+    }
+    let p = &m.normalization.preprocess;
+    let cameras: Vec<Camera> = rig
+        .cameras
+        .iter()
+        .map(|c| c.cropped_resized(p.crop_x, p.crop_y, p.crop_w, p.crop_h, p.out_w, p.out_h))
+        .collect();
+    let spec = IpmSpec {
+        grid,
+        feat_rows: ipm.feat_rows,
+        feat_cols: ipm.feat_cols,
+        stride: ipm.stride,
+    };
+    ipm_tables(&cameras, &spec)
+}
+
 /// The map query's range: the model's BEV grid.
 pub fn bev_range(b: &Bundle) -> BevRange {
     let g = &b.manifest.bev_grid;
@@ -319,7 +360,7 @@ impl Localizer {
             // Alternate cameras between lanes: left and right views land on different cores.
             lane_cams[k % lanes].push((k, dec, resizer));
         }
-        let tables = warp_tables(rig, &warp_spec(&bundle.manifest))?;
+        let tables = view_tables(rig, &bundle.manifest)?;
         let head = HeadRunner::new(
             bundle,
             &HeadTables {

@@ -1,14 +1,14 @@
 //! `bevloc-host warp --rig R --out FILE.safetensors`: a rig's camera-to-BEV warp tables (the
-//! View Fusion's bilinear taps) on a model's grids, as the runtime computes them at start.
+//! View Fusion's bilinear taps) on a model's grids, as the runtime computes them at start
+//! (top-view taps for a `linear` bundle, feature-map taps for an `ipm` one).
 //! For checking a recalibrated rig's coverage, and for the parity check against the Python
 //! reference on random extrinsics (`model/scripts/check_warp_random.py`).
 
 use anyhow::Context;
 use bevloc_board::inputs::{BadInput, load_rig};
 use bevloc_board::session::tree_path;
-use bevloc_calib::warp_tables;
 use bevloc_infer::{MANIFEST_FILE, parse_manifest};
-use bevloc_runtime::warp_spec;
+use bevloc_runtime::view_tables;
 use safetensors::{Dtype, tensor::TensorView};
 
 use crate::cli::{DEFAULT_MODEL, WarpArgs};
@@ -25,7 +25,7 @@ pub fn run(args: &WarpArgs) -> anyhow::Result<()> {
     let text = std::fs::read_to_string(&manifest_path)
         .map_err(|e| BadInput(format!("{}: cannot read: {e}", manifest_path.display())))?;
     let manifest = parse_manifest(&text, &manifest_path)?;
-    let t = warp_tables(&rig, &warp_spec(&manifest))
+    let t = view_tables(&rig, &manifest)
         .with_context(|| format!("{}: no warp tables", rig_path.display()))?;
     let [c, corners, n] = t.shape();
     let index: Vec<u8> = t.index.iter().flat_map(|v| v.to_le_bytes()).collect();

@@ -17,6 +17,7 @@ import torch
 from torch import nn
 
 from ..config import ModelConfig
+from ..ipm import IpmSpec, fine_stage, ipm_tables_numpy
 from ..warp import WarpSpec, WarpTables, warp_tables_torch
 from .aux import SegHead
 from .map_encoder import MapEncoder
@@ -50,9 +51,10 @@ class Head(nn.Module):
     def __init__(self, cfg: ModelConfig, feat_hw: tuple[int, int]) -> None:
         super().__init__()
         self.cfg = cfg
-        n, ch, d = cfg.input.n_cams, cfg.trunk.out_channels, cfg.transformer.d_model
+        n, ch, d = cfg.input.n_cams, bev_channels(cfg), cfg.transformer.d_model
         self.feat_hw = feat_hw
-        self.vrm = ViewRelation(n, feat_hw, cfg.topview.rows * cfg.topview.cols)
+        # The IPM view has no weights: the taps (ipm.py) put the feature maps on the ground.
+        self.vrm = ViewRelation(n, feat_hw, cfg.topview.rows * cfg.topview.cols) if cfg.view == "linear" else None
         self.vfm = ViewFusion(n, cfg.bev.rows, cfg.bev.cols)
         self.seg = SegHead(ch, cfg.aux.seg_classes) if cfg.aux.seg else None
         self.matching = MatchingHead(cfg, ch) if cfg.pose_head == "matching" else None
@@ -71,11 +73,13 @@ class Head(nn.Module):
 
     def run(self, feats: list[torch.Tensor], index: torch.Tensor, weight: torch.Tensor, coverage: torch.Tensor,
             m: torch.Tensor, element_mask: torch.Tensor, vector_mask: torch.Tensor, with_aux: bool = False) -> HeadOutput:
-        bev = self.vfm(self.vrm(feats), index, weight, coverage)
+        bev = self.vfm.fuse(self.stacked_topviews(feats), index, weight, coverage)
         return self.from_bev(bev, m, element_mask, vector_mask, with_aux)
 
     def stacked_topviews(self, feats: list[torch.Tensor]) -> torch.Tensor:
         """The view graph: per-camera feature maps -> top views stacked [B, cams*T, C]."""
+        if self.vrm is None:  # IPM: the feature maps themselves, [B, C, h*w] per camera
+            return self.vfm.stack([f.reshape(f.shape[0], f.shape[1], -1) for f in feats])
         return self.vfm.stack(self.vrm(feats))
 
     def from_bev(self, bev: torch.Tensor, m: torch.Tensor, element_mask: torch.Tensor,
@@ -117,14 +121,23 @@ class BevLocator(nn.Module):
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        self.trunk = Trunk(cfg.input, cfg.trunk)
+        self.trunk = Trunk(cfg.input, cfg.trunk, fine_stage(cfg)[0] if cfg.view == "ipm" else None)
         self.feat_hw = self.trunk.feature_hw()
         self.head = Head(cfg, self.feat_hw)
         self.warp_spec = WarpSpec.from_model(cfg)
 
-    def tables(self, vehicle_from_camera: torch.Tensor) -> WarpTables:
-        """Warp tables for a batch of rigs [B, C, 7] (f64)."""
-        return warp_tables_torch(vehicle_from_camera, self.warp_spec)
+    def tables(self, vehicle_from_camera: torch.Tensor, intrinsics: torch.Tensor | None = None) -> WarpTables:
+        """Warp tables for a batch of rigs [B, C, 7] (f64); the IPM view also needs the
+        model-input intrinsics [B, C, 4] (fx, fy, cx, cy)."""
+        if self.cfg.view == "linear":
+            return warp_tables_torch(vehicle_from_camera, self.warp_spec)
+        if intrinsics is None:
+            raise ValueError("the IPM view's tables need the cameras' intrinsics")
+        t = ipm_tables_numpy(vehicle_from_camera.cpu().double().numpy(), intrinsics.cpu().double().numpy(),
+                             IpmSpec.from_model(self.cfg))
+        dev = vehicle_from_camera.device
+        return WarpTables(torch.from_numpy(t.index).to(dev), torch.from_numpy(t.weight).to(dev),
+                          torch.from_numpy(t.coverage).to(dev))
 
     def features(self, images: torch.Tensor) -> list[torch.Tensor]:
         """images [B, C, H, W, 3] u8 (or [B, C, 3, H, W] f32) -> per-camera feature maps."""
@@ -139,6 +152,14 @@ class BevLocator(nn.Module):
         t = tables if tables is not None else self.tables(vehicle_from_camera)
         return self.head.run(self.features(images), t.index, t.weight, t.coverage, m, element_mask,
                              vector_mask, with_aux)
+
+
+def bev_channels(cfg: ModelConfig) -> int:
+    """Channels of the fused BEV grid: the trunk's output, and with the IPM view also its
+    1/8 stage (network/trunk.py)."""
+    if cfg.view == "ipm":
+        return cfg.trunk.out_channels + cfg.trunk.channels[fine_stage(cfg)[0]]
+    return cfg.trunk.out_channels
 
 
 def build_model(cfg: ModelConfig) -> BevLocator:

@@ -49,11 +49,32 @@ class InputNorm(nn.Module):
         return x * self.scale + self.shift
 
 
+def upsample2_matrix(n_out: int, n_in: int) -> torch.Tensor:
+    """[n_out, n_in]: a stride-2s map sampled at the centres of a stride-s map's cells.
+
+    Cell ``j`` of the finer map is centred on pixel ``s j``, cell ``J`` of the coarser on
+    ``2 s J`` (conv3x3, padding 1, stride 2 centres output ``J`` on input ``2 J``), so fine cell
+    ``j`` reads coarse position ``j / 2``: one cell for even ``j``, the mean of two for odd ``j``
+    (the last one clamped). ``F.interpolate`` would read ``j / 2 - 1/4``, a quarter cell off.
+    """
+    u = torch.zeros(n_out, n_in)
+    for j in range(n_out):
+        lo, hi = min(j // 2, n_in - 1), min((j + 1) // 2, n_in - 1)
+        u[j, lo] += 0.5
+        u[j, hi] += 0.5
+    return u
+
+
 class PlainTrunk(nn.Module):
     """conv3x3-BN-ReLU layers (``channels``/``strides``) then a 1x1 conv-BN-ReLU to
-    ``out_channels``."""
+    ``out_channels``. With ``fine_tap`` (the IPM view, :mod:`bevloc_model.ipm`) the output is
+    layer ``fine_tap``'s map (stride 1/8 for the edge trunk) concatenated with the 1/16 output
+    brought to its cells (:func:`upsample2_matrix`): fine ground detail and the deep features."""
 
-    def __init__(self, cfg: TrunkConfig) -> None:
+    up_rows: torch.Tensor
+    up_cols: torch.Tensor
+
+    def __init__(self, cfg: TrunkConfig, fine_tap: int | None = None, image_hw: tuple[int, int] = (0, 0)) -> None:
         super().__init__()
         layers: list[nn.Module] = []
         cin = 3
@@ -62,9 +83,27 @@ class PlainTrunk(nn.Module):
             cin = cout
         self.body = nn.Sequential(*layers)
         self.out = conv_bn_relu(cin, cfg.out_channels, 1, 1)
+        self.fine_tap = fine_tap
+        if fine_tap is not None:
+            fine = coarse = image_hw
+            for i, s in enumerate(cfg.strides):
+                coarse = ((coarse[0] + s - 1) // s, (coarse[1] + s - 1) // s)
+                if i == fine_tap:
+                    fine = coarse
+            self.register_buffer("up_rows", upsample2_matrix(fine[0], coarse[0]), persistent=False)
+            self.register_buffer("up_cols", upsample2_matrix(fine[1], coarse[1]).t().contiguous(), persistent=False)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.out(self.body(x))
+        return self.forward_from(x, 0)
+
+    def forward_from(self, x: torch.Tensor, start: int) -> torch.Tensor:
+        """The trunk from layer ``start`` on (the folded export runs layer 0 itself)."""
+        if self.fine_tap is None:
+            return self.out(self.body[start:](x))
+        fine = self.body[start : self.fine_tap + 1](x)
+        deep = self.out(self.body[self.fine_tap + 1 :](fine))
+        up = torch.matmul(torch.matmul(self.up_rows.to(deep.dtype), deep), self.up_cols.to(deep.dtype))
+        return torch.cat([fine, up], 1)
 
 
 class EfficientNetTrunk(nn.Module):
@@ -89,12 +128,13 @@ class EfficientNetTrunk(nn.Module):
 class Trunk(nn.Module):
     """One camera image -> feature map [N, out_channels, h, w]."""
 
-    def __init__(self, inp: InputConfig, cfg: TrunkConfig) -> None:
+    def __init__(self, inp: InputConfig, cfg: TrunkConfig, fine_tap: int | None = None) -> None:
         super().__init__()
         self.norm = InputNorm(inp)
-        self.backbone: nn.Module = PlainTrunk(cfg) if cfg.kind == "plain" else EfficientNetTrunk(cfg)
+        self.backbone: nn.Module = (PlainTrunk(cfg, fine_tap, (inp.image_h, inp.image_w)) if cfg.kind == "plain"
+                                    else EfficientNetTrunk(cfg))
         self.input_cfg = inp
-        self.out_channels = cfg.out_channels
+        self.out_channels = cfg.out_channels + (cfg.channels[fine_tap] if fine_tap is not None else 0)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         return self.backbone(self.norm(image))

@@ -16,7 +16,7 @@ use tract_onnx::prelude::*;
 use tract_onnx::tract_hir::infer::Factoid;
 
 use crate::error::BundleError;
-use crate::manifest::{FORMAT, GraphFile, HeadSplit, Manifest, TensorSpec, VERSION};
+use crate::manifest::{FORMAT, GraphFile, HeadSplit, Manifest, TensorSpec, VERSION, ViewKind};
 
 /// The manifest's name inside a bundle folder.
 pub const MANIFEST_FILE: &str = "manifest.json";
@@ -214,6 +214,42 @@ fn feed_order(
         .collect()
 }
 
+/// With the IPM view the "top views" are the feature maps: the grid the tables index must be
+/// the trunk's output, `[1, C, feat_rows, feat_cols]`.
+fn check_ipm(path: &Path, m: &Manifest, features: &[usize]) -> Result<(), BundleError> {
+    if m.warp.view != ViewKind::Ipm {
+        return Ok(());
+    }
+    let Some(ipm) = m.warp.ipm else {
+        return Err(field_err(
+            path,
+            "warp.ipm",
+            "view is ipm but the feature map the tables read is not given".into(),
+        ));
+    };
+    if (m.warp.topview_rows, m.warp.topview_cols) != (ipm.feat_rows, ipm.feat_cols) {
+        return Err(field_err(
+            path,
+            "warp.topview_rows",
+            format!(
+                "{} x {} top-view cells, but the IPM reads a {} x {} feature map",
+                m.warp.topview_rows, m.warp.topview_cols, ipm.feat_rows, ipm.feat_cols
+            ),
+        ));
+    }
+    if features.len() != 4 || features[2..] != [ipm.feat_rows, ipm.feat_cols] {
+        return Err(field_err(
+            path,
+            "warp.ipm",
+            format!(
+                "the IPM reads a {} x {} feature map, the trunk returns {features:?}",
+                ipm.feat_rows, ipm.feat_cols
+            ),
+        ));
+    }
+    Ok(())
+}
+
 fn field_err(path: &Path, field: &str, reason: String) -> BundleError {
     BundleError::ManifestField {
         path: path.to_path_buf(),
@@ -325,6 +361,7 @@ fn check_manifest(m: &Manifest, path: &Path) -> Result<(), BundleError> {
             ),
         ));
     }
+    check_ipm(path, m, &features.shape)?;
     let view = &m.files.view;
     let view_wanted: Vec<(String, &str, Vec<usize>)> = (0..m.n_cams)
         .map(|k| (feature_input(k), "float32", features.shape.clone()))

@@ -28,7 +28,7 @@ pub use engine::{HeadRunner, HeadStages, HeadTables, MapInputs, TrunkRunner};
 pub use error::{BundleError, InferError};
 pub use fusion::ViewFusion;
 pub use golden::Golden;
-pub use manifest::{Manifest, MapTensorLayout, TensorSpec};
+pub use manifest::{IpmGrid, Manifest, MapTensorLayout, TensorSpec, ViewKind};
 pub use profile::{GraphProfile, OpTime, ProfileBy, profile_bundle};
 /// tract's value type, in which the trunk hands its features to the head.
 pub use tract_onnx::prelude::{TValue, Tensor};

@@ -116,9 +116,41 @@ pub struct Topview {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct Warp {
     pub topview: Topview,
-    /// Rows and columns of each camera's top view (T = rows * cols cells).
+    /// Rows and columns of each camera's top view (T = rows * cols cells); with the IPM view,
+    /// of its feature map.
     pub topview_rows: usize,
     pub topview_cols: usize,
+    /// Which view module made the top views, so which tables the fusion takes. Bundles from
+    /// before the IPM have no field: `linear`.
+    #[serde(default)]
+    pub view: ViewKind,
+    /// The feature map the IPM reads (with `view = "ipm"`).
+    #[serde(default)]
+    pub ipm: Option<IpmGrid>,
+}
+
+/// The view module of a bundle (`model_config.view`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ViewKind {
+    /// The View Relation Module: one Linear per camera to a top view in its ground frame;
+    /// tables from the extrinsics (`bevloc_calib::warp_tables`).
+    #[default]
+    Linear,
+    /// Inverse perspective mapping: the feature maps read at each BEV cell's ground point;
+    /// tables from the extrinsics and the model-input intrinsics (`bevloc_calib::ipm_tables`).
+    Ipm,
+}
+
+/// The IPM's feature map: rows, columns and stride (model-input pixels per cell).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+pub struct IpmGrid {
+    pub feat_rows: usize,
+    pub feat_cols: usize,
+    pub stride: u32,
+    /// The nearest ground point read, m in front of the camera; must be the runtime's
+    /// `bevloc_calib::IPM_MIN_DEPTH_M` (the tables are the training's only then).
+    pub min_depth_m: f64,
 }
 
 /// The rig the model was trained with (its cameras in the order of `feat_k`).
