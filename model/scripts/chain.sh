@@ -5,7 +5,12 @@
 # artifact worse than the shipped one on today's Tokyo pairs).
 #
 #   bash model/scripts/chain.sh --budget-min 60 [--resume model/checkpoints/matching.pt]
-#        [--data data] [--train-count 16000] [--train-seed 100] [--no-ship] [-- TRAIN_HEAD_ARGS...]
+#        [--data data] [--train-count 16000] [--train-seed 100] [--view linear|ipm] [--no-ship]
+#        [-- TRAIN_HEAD_ARGS...]
+#
+# --view: the view module of a fresh head (default: the resumed checkpoint's, else ipm):
+# ipm caches the IPM BEV of the frozen trunk (bevloc_model.ipm_cache) instead of the View
+# Relation's (bevloc_model.bev_cache).
 #
 # --train-seed picks the training towns' places (a new seed is new data for a resumed run);
 # arguments after `--` go to bevloc_model.train_head (e.g. --new-cycle --lr 1e-3
@@ -17,7 +22,7 @@
 # device in train_head (bf16 where the GPU has it). Needs the model venv (torch) and cargo.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-budget=60; resume=""; data=data; count=16000; seed=100; ship=1; extra=()
+budget=60; resume=""; data=data; count=16000; seed=100; ship=1; view=""; extra=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --budget-min) budget="$2"; shift 2;;
@@ -26,6 +31,7 @@ while [ $# -gt 0 ]; do
     --train-count) count="$2"; shift 2;;
     --train-seed) seed="$2"; shift 2;;
     --no-ship) ship=0; shift;;
+    --view) view="$2"; shift 2;;
     --) shift; extra=("$@"); break;;
     *) echo "chain.sh: unknown argument $1" >&2; exit 2;;
   esac
@@ -44,15 +50,24 @@ train="$data/towns-train"
 [ -f "$train/index.json" ] || $B dataset --towns train --places 2000 --count "$count" --seed "$seed" --out "$train" --threads 2
 
 $py -m bevloc_model.import_onnx --bundle model/artifacts/edge/f32 --out runs/imported.pt
-$py -m bevloc_model.bev_cache --data "$data/towns-val" --out "$data/towns-val.bev"
+if [ -z "$view" ]; then
+  view=ipm
+  [ -n "$resume" ] && view=$($py -c "import sys, torch; print(torch.load(sys.argv[1], weights_only=False)['model_config'].get('view', 'linear'))" "$resume")
+fi
+if [ "$view" = ipm ]; then
+  cache_mod=bevloc_model.ipm_cache; ext=ipm
+else
+  cache_mod=bevloc_model.bev_cache; ext=bev
+fi
+$py -m $cache_mod --data "$data/towns-val" --out "$data/towns-val.$ext"
 # The training cache grows while the head trains on what is cached so far.
-$py -m bevloc_model.bev_cache --data "$train" --out "$train.bev" --threads 1 &
+$py -m $cache_mod --data "$train" --out "$train.$ext" --threads 1 &
 cache_pid=$!
-until [ -f "$train.bev/meta.json" ]; do sleep 5; done
-init=(--init runs/imported.pt)
+until [ -f "$train.$ext/meta.json" ]; do sleep 5; done
+init=(--init runs/imported.pt --view "$view")
 [ -n "$resume" ] && init=(--resume "$resume")
-$py -m bevloc_model.train_head "${init[@]}" --train "$train" --train-bev "$train.bev" \
-    --val "$data/towns-val" --val-bev "$data/towns-val.bev" --out runs/matching --budget-min "$budget" "${extra[@]}"
+$py -m bevloc_model.train_head "${init[@]}" --train "$train" --train-bev "$train.$ext" \
+    --val "$data/towns-val" --val-bev "$data/towns-val.$ext" --out runs/matching --budget-min "$budget" "${extra[@]}"
 kill "$cache_pid" 2>/dev/null || true
 if [ ! -f runs/matching/best.pt ]; then
   echo "chain: no validation beat the resumed checkpoint; nothing to commit or ship"

@@ -4,8 +4,10 @@ For each of ``--rigs`` random rigs (the default rig's intrinsics; each camera mo
 0.5 m, 0.5 to 3 m above the ground, turned to any heading, pitched up to 12 deg below the
 horizon and rolled up to 5 deg) it writes the rig as native JSON, has ``bevloc-host warp``
 compute the tables the runtime uses, and compares every byte of index, weight and coverage
-with :func:`bevloc_model.warp_np.warp_tables_numpy` on the same file. numpy and safetensors
-only (no torch), so CI runs it:
+with :func:`bevloc_model.warp_np.warp_tables_numpy` on the same file, or, for a bundle with the
+IPM view, with :func:`bevloc_model.ipm.ipm_tables_numpy` on the file's cameras cropped and
+resized as the manifest's ``normalization.preprocess`` says. numpy and safetensors only (no
+torch), so CI runs it:
 
   python3 model/scripts/check_warp_random.py --host target/debug/bevloc-host --rigs 64 --seed 20261221
 
@@ -31,7 +33,8 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "model"))
 from bevloc_model.config import BevGridConfig, TopViewConfig  # noqa: E402
 from bevloc_model.rig import rig_from_file  # noqa: E402
-from bevloc_model.warp_np import WarpSpec, warp_tables_numpy  # noqa: E402
+from bevloc_model.ipm import IpmSpec, ipm_tables_numpy  # noqa: E402
+from bevloc_model.warp_np import WarpSpec, WarpTablesNp, warp_tables_numpy  # noqa: E402
 
 BASE_RIG = ROOT / "calib/rigs/nuscenes_like.json"
 # The shipped model's grids (the host tool takes them from its manifest; checked below).
@@ -79,10 +82,29 @@ def random_rig(rng: np.random.Generator, k: int) -> dict:
     return rig
 
 
-def rust_tables(host: Path, rig: Path, out: Path) -> dict[str, NDArray]:
-    subprocess.run([str(host), "warp", "--rig", str(rig), "--out", str(out)], check=True,
+def rust_tables(host: Path, model: Path, rig: Path, out: Path) -> dict[str, NDArray]:
+    subprocess.run([str(host), "warp", "--rig", str(rig), "--model", str(model), "--out", str(out)], check=True,
                    stdout=subprocess.DEVNULL, env={**os.environ, "RUST_LOG": "warn"})
     return load_file(str(out))
+
+
+def model_intrinsics(rig: dict, pre: dict) -> NDArray[np.float64]:
+    """[C, 4] of the rig file's cameras after the crop and resize (calib's
+    ``Camera::cropped_resized``, the same operations)."""
+    sx, sy = pre["crop_w"] / pre["out_w"], pre["crop_h"] / pre["out_h"]
+    return np.array([[c["fx"] / sx, c["fy"] / sy, (c["cx"] - pre["crop_x"] + 0.5) / sx - 0.5,
+                      (c["cy"] - pre["crop_y"] + 0.5) / sy - 0.5] for c in rig["cameras"]], np.float64)
+
+
+def reference(manifest: dict, path: Path) -> WarpTablesNp:
+    """The Python tables for the rig file, for the bundle's view."""
+    vfc = rig_from_file(path)
+    if manifest["warp"].get("view", "linear") != "ipm":
+        return warp_tables_numpy(vfc, SPEC)
+    ipm = manifest["warp"]["ipm"]
+    spec = IpmSpec(SPEC.bev, ipm["feat_rows"], ipm["feat_cols"], ipm["stride"])
+    return ipm_tables_numpy(vfc, model_intrinsics(json.loads(path.read_text()), manifest["normalization"]["preprocess"]),
+                            spec)
 
 
 def main() -> int:
@@ -90,8 +112,10 @@ def main() -> int:
     ap.add_argument("--host", type=Path, default=ROOT / "target/debug/bevloc-host")
     ap.add_argument("--rigs", type=int, default=64)
     ap.add_argument("--seed", type=int, default=20261221)
+    ap.add_argument("--model", type=Path, default=ROOT / "model/artifacts/edge/f32",
+                    help="the bundle whose grids (and view) the tables are for")
     args = ap.parse_args()
-    manifest = json.loads((ROOT / "model/artifacts/edge/f32/manifest.json").read_text())
+    manifest = json.loads((args.model / "manifest.json").read_text())
     grid = manifest["bev_grid"]
     if (grid["rows"], grid["cols"], grid["cell_m"]) != (SPEC.bev.rows, SPEC.bev.cols, SPEC.bev.cell_m):
         print(f"the shipped model's grid {grid} is not the reference spec's {SPEC.bev}")
@@ -102,8 +126,8 @@ def main() -> int:
         for k in range(args.rigs):
             path = Path(tmp) / f"random_{k}.json"
             path.write_text(json.dumps(random_rig(rng, k)))
-            got = rust_tables(args.host, path, Path(tmp) / "tables.safetensors")
-            want = warp_tables_numpy(rig_from_file(path), SPEC)
+            got = rust_tables(args.host, args.model, path, Path(tmp) / "tables.safetensors")
+            want = reference(manifest, path)
             for name in ("index", "weight", "coverage"):
                 a, b = got[name], getattr(want, name)
                 if a.dtype != b.dtype or a.shape != b.shape or a.tobytes() != b.tobytes():
@@ -116,7 +140,8 @@ def main() -> int:
                     return 1
             covered += int((want.weight.sum(axis=1) > 0).sum())
     cells = args.rigs * len(want.coverage) * want.index.shape[0]
-    print(f"{args.rigs} random rigs (seed {args.seed}): index, weight and coverage equal bit for bit; "
+    print(f"{args.rigs} random rigs (seed {args.seed}, {manifest['warp'].get('view', 'linear')} view): "
+          f"index, weight and coverage equal bit for bit; "
           f"{covered / cells:.1%} of camera-cells covered")
     return 0
 

@@ -230,3 +230,39 @@ fn a_map_tensor_layout_the_encoder_does_not_write_is_refused() {
         assert!(err.to_string().contains("manifest.json"), "{err}");
     }
 }
+
+#[test]
+fn an_ipm_view_without_its_feature_grid_is_named() {
+    let dir = copy();
+    edit_manifest(dir.path(), |v| {
+        v["warp"]["view"] = "ipm".into();
+        v["warp"].as_object_mut().unwrap().remove("ipm");
+    });
+    let msg = Bundle::open(dir.path()).unwrap_err().to_string();
+    assert!(msg.contains("warp.ipm"), "{msg}");
+}
+
+#[test]
+fn an_ipm_grid_that_is_not_the_trunks_output_is_named() {
+    let dir = copy();
+    edit_manifest(dir.path(), |v| {
+        v["warp"]["view"] = "ipm".into();
+        v["warp"]["ipm"] =
+            serde_json::json!({"feat_rows": 5, "feat_cols": 7, "stride": 8, "min_depth_m": 0.5});
+        v["warp"]["topview_rows"] = 5.into();
+        v["warp"]["topview_cols"] = 7.into();
+    });
+    let msg = Bundle::open(dir.path()).unwrap_err().to_string();
+    assert!(msg.contains("warp.ipm") && msg.contains("5 x 7"), "{msg}");
+}
+
+#[test]
+fn an_unknown_view_module_is_refused() {
+    let dir = copy();
+    edit_manifest(dir.path(), |v| v["warp"]["view"] = "voxels".into());
+    let msg = Bundle::open(dir.path()).unwrap_err().to_string();
+    assert!(
+        msg.contains("manifest.json") && msg.contains("voxels"),
+        "{msg}"
+    );
+}
