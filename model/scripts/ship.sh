@@ -7,7 +7,10 @@
 # ops reach tract's int8 kernels; tract runs QDQ in f32) to model/artifacts/<name>/, with one
 # golden sample each, so that the shipped artifacts stay under 40 MB. int8-qdq stays under
 # runs/, measured.
-#   bash model/scripts/ship.sh CHECKPOINT [NAME] [DATA_DIR] [CALIB_DIR]
+#   [QUICK=1] bash model/scripts/ship.sh CHECKPOINT [NAME] [DATA_DIR] [CALIB_DIR]
+# QUICK=1 leaves out the evaluation of int8-qdq (not shipped) and the image ablation of the
+# shipped bundles' re-measurement (the gate reads the refined rows only): 15 of 25 minutes on
+# two cores.
 # Needs the model venv (torch, onnx, onnxruntime; PY=... picks its python) and the datasets of
 # make_datasets.sh (towns-val for parity and golden, tokyo-test) and a training set for the int8
 # calibration (CALIB_DIR, default DATA_DIR/towns-train; chain.sh passes the one it trained on).
@@ -19,7 +22,9 @@ exp="runs/ship-$name"
 rm -rf "$exp"; mkdir -p "$exp"
 $py -m bevloc_model.export --checkpoint "$ckpt" --data "$data/towns-val" --out "$exp" --golden-samples 1
 $py -m bevloc_model.quantize --export "$exp" --data "$calib" --calib-samples 256
-for v in f32 int8-qdq int8-qop; do
+variants=(f32 int8-qdq int8-qop)
+[ -n "${QUICK:-}" ] && variants=(f32 int8-qop)
+for v in "${variants[@]}"; do
   $py -m bevloc_model.evaluate --onnx "$exp/$v" --data "$data/tokyo-test" \
       --out "$exp/eval-tokyo-$v" --update-manifest
 done
@@ -27,7 +32,8 @@ dst="model/artifacts/$name"
 # The gate: the shipped bundles measured again on the same Tokyo pairs.
 for v in f32 int8-qop; do
   if [ -f "$dst/$v/manifest.json" ]; then
-    $py -m bevloc_model.evaluate --onnx "$dst/$v" --data "$data/tokyo-test" --out "$exp/eval-tokyo-shipped-$v"
+    $py -m bevloc_model.evaluate --onnx "$dst/$v" --data "$data/tokyo-test" --out "$exp/eval-tokyo-shipped-$v" \
+        ${QUICK:+--no-ablation}
     python3 model/scripts/ship_gate.py "$exp/eval-tokyo-$v/metrics.json" "$exp/eval-tokyo-shipped-$v/metrics.json"
   fi
 done
