@@ -111,15 +111,32 @@ def head_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], 
         yield pair.head_feeds(pair.features(it["images"]), t, it["map"], it["element_mask"], it["vector_mask"])
 
 
+def trunk_matmuls(path: Path) -> list[str]:
+    """The trunk's MatMul nodes: with the IPM view these are its exact 2x upsampling of the
+    1/16 output (constant 0 / 0.5 / 1 matrices, ``network/trunk.py``), which must read the
+    coarse map at the fine cells' centres. They stay float: quantized (QLinearMatMul), the
+    trunk's int8 features in tract and onnxruntime differed by 0.89 on the golden sample (7
+    LSB of the trunk's coarsest scale), against agreement within 1e-4 for the convolutions."""
+    import onnx
+
+    g = onnx.load(str(path), load_external_data=False).graph
+    return [n.name for n in g.node if n.op_type == "MatMul"] if path.name == "trunk.onnx" else []
+
+
 def quantize_one(src: Path, dst: Path, reader: CalibrationDataReader, fmt: QuantFormat) -> None:
-    exclude = activation_matmuls(src) + posterior_matmuls(src)
+    exclude = activation_matmuls(src) + posterior_matmuls(src) + trunk_matmuls(src)
     with tempfile.TemporaryDirectory() as tmpd:
         pre = Path(tmpd) / "pre.onnx"
         # skip_optimization: onnxruntime's optimizer would fuse MatMul + Add into Gemm, which
         # QOperator then writes as QGemm, a com.microsoft op that tract cannot read
         # ("Unimplemented(QGemm)"); unfused, they become QLinearMatMul + a float Add.
         quant_pre_process(str(src), str(pre), skip_symbolic_shape=True, skip_optimization=True)
-        quantize_static(str(pre), str(dst), reader, quant_format=fmt, per_channel=True,
+        # reduce_range: 7-bit weights, so that a u8 x s8 pair sum fits int16 and onnxruntime's
+        # AVX2 kernels (vpmaddubsw, on CPUs without VNNI) do not saturate: its int8 results,
+        # and so the golden vectors the runtime is checked against, are then exact integer
+        # arithmetic on every x86-64 CPU, as tract's are (unreduced, the trunk's features of
+        # the two differed by 0.89 on the golden sample exported on an AVX2-only machine).
+        quantize_static(str(pre), str(dst), reader, quant_format=fmt, per_channel=True, reduce_range=True,
                         activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                         op_types_to_quantize=QUANT_OPS, nodes_to_exclude=exclude,
                         calibrate_method=CalibrationMethod.MinMax,

@@ -111,9 +111,19 @@ fn a_version_1_bundle_is_refused_by_name() {
 #[test]
 fn a_view_graph_with_the_wrong_top_view_shape_is_named() {
     let dir = copy();
-    edit_manifest(dir.path(), |v| v["warp"]["topview_rows"] = 32.into());
+    let mut ipm = false;
+    edit_manifest(dir.path(), |v| {
+        ipm = v["warp"]["view"] == "ipm";
+        v["warp"]["topview_rows"] = 32.into();
+    });
     let msg = Bundle::open(dir.path()).unwrap_err().to_string();
-    assert!(msg.contains("files.view.outputs"), "{msg}");
+    // With the IPM view the top views are the feature maps: the grid itself is named.
+    let field = if ipm {
+        "warp.topview_rows"
+    } else {
+        "files.view.outputs"
+    };
+    assert!(msg.contains(field), "{msg}");
 }
 
 #[test]

@@ -100,7 +100,8 @@ fn f32_bundle_matches_onnxruntime_within_1e_4() {
     assert!(delta <= 1e-4, "delta diff {delta}");
 }
 
-/// int8: the trunk's features agree within 1e-4, but tract's and onnxruntime's integer
+/// int8: the trunk's features agree within 1e-4 (the IPM bundle: exactly, its weights being
+/// 7-bit so that onnxruntime's AVX2 kernels do not saturate), but tract's and onnxruntime's integer
 /// kernels requantize with different rounding: the BEV grid (the view graph's int8 outputs,
 /// fused) may differ by one LSB of the view graph's coarsest output (0.066 against an LSB of
 /// 0.111 on the matching bundle's golden sample), and such differences in the head move the
@@ -114,7 +115,10 @@ fn int8_bundle_matches_onnxruntime_within_rounding() {
     let lsb = largest_dequantize_scale(&bundle_dir("int8-qop").join("view.onnx"));
     let all = format!("feature diff {feat}, BEV diff {bev} (view LSB {lsb}), delta diff {delta}");
     assert!(feat <= 1e-4, "{all}");
-    assert!(lsb > 0.0 && bev <= lsb, "{all}");
+    // An IPM bundle's view graph only stacks the feature maps (no int8 op, no dequantize):
+    // its fused BEV is held to the features' bound.
+    let bev_bound = if lsb > 0.0 { lsb } else { 1e-4 };
+    assert!(bev <= bev_bound, "{all}");
     assert!(delta <= 1e-2, "{all}");
 }
 
