@@ -114,9 +114,9 @@ def head_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], 
 def trunk_matmuls(path: Path) -> list[str]:
     """The trunk's MatMul nodes: with the IPM view these are its exact 2x upsampling of the
     1/16 output (constant 0 / 0.5 / 1 matrices, ``network/trunk.py``), which must read the
-    coarse map at the fine cells' centres. They stay float: quantized (QLinearMatMul), the
-    trunk's int8 features in tract and onnxruntime differed by 0.89 on the golden sample (7
-    LSB of the trunk's coarsest scale), against agreement within 1e-4 for the convolutions."""
+    coarse map at the fine cells' centres. They stay float: they hold no learned weight and
+    cost 0.4 % of the trunk, and quantized they would requantize the deep features once more
+    on their way to the BEV."""
     import onnx
 
     g = onnx.load(str(path), load_external_data=False).graph
