@@ -114,9 +114,10 @@ def head_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], 
 def trunk_matmuls(path: Path) -> list[str]:
     """The trunk's MatMul nodes: with the IPM view these are its exact 2x upsampling of the
     1/16 output (constant 0 / 0.5 / 1 matrices, ``network/trunk.py``), which must read the
-    coarse map at the fine cells' centres. They stay float: they hold no learned weight and
-    cost 0.4 % of the trunk, and quantized they would requantize the deep features once more
-    on their way to the BEV."""
+    coarse map at the fine cells' centres. They stay float: they hold no learned weight,
+    cost 0.49 M multiply-adds per camera (16 x 8 x 20 x 32 + 32 x 16 x 20 x 40, against the
+    trunk's 40.7 M), and quantized they would requantize the deep features once more on their
+    way to the BEV."""
     import onnx
 
     g = onnx.load(str(path), load_external_data=False).graph
