@@ -14,7 +14,7 @@
     reason = "`!(a > b)` is meant: it also rejects NaN, exactly like the Python checks"
 )]
 
-use crate::warp::{CORNERS, WarpSpec, WarpTables};
+use crate::warp::{TapTables, WarpSpec, WarpTables};
 use crate::{CalibError, Camera};
 
 /// A ground point must lie this far in front of the camera (m, along its optical axis) to be
@@ -51,9 +51,7 @@ pub fn ipm_tables(cameras: &[Camera], spec: &IpmSpec) -> Result<WarpTables, Cali
     }
     let n_cells = rows * cols;
     let n_cams = cameras.len();
-    let mut index = vec![0_i64; n_cams * CORNERS * n_cells];
-    let mut weight = vec![0_f32; n_cams * CORNERS * n_cells];
-    let mut count = vec![0_u32; n_cells];
+    let mut taps = TapTables::new(n_cams, n_cells);
     let (fr_i, fc_i) = (fr as i64, fc as i64);
     let (rho_max, kap_max) = ((fr - 1) as f64, (fc - 1) as f64);
     let s = f64::from(spec.stride);
@@ -96,42 +94,17 @@ pub fn ipm_tables(cameras: &[Camera], spec: &IpmSpec) -> Result<WarpTables, Cali
                 if !inside {
                     continue;
                 }
-                let (i0f, j0f) = (rho.floor(), kap.floor());
-                let a = rho - i0f;
-                let b = kap - j0f;
-                // 0 <= rho < rows - 1 and 0 <= kap < cols - 1, so the casts are exact.
-                let (i0, j0) = (i0f as i64, j0f as i64);
-                let i0w = i0 * fc_i;
-                let one_a = 1.0 - a;
-                let one_b = 1.0 - b;
-                let taps = [
-                    (base + i0w + j0, one_a * one_b),
-                    (base + i0w + (j0 + 1), one_a * b),
-                    (base + (i0w + fc_i) + j0, a * one_b),
-                    (base + (i0w + fc_i) + (j0 + 1), a * b),
-                ];
-                for (corner, (idx, w)) in taps.into_iter().enumerate() {
-                    let o = (k * CORNERS + corner) * n_cells + n;
-                    index[o] = idx;
-                    weight[o] = w as f32;
-                }
-                count[n] += 1;
+                taps.put(k, n, base, fc_i, rho, kap);
             }
         }
     }
-    let coverage = count.iter().map(|&m| (m as f32).max(1.0)).collect();
-    Ok(WarpTables {
-        n_cams,
-        n_cells,
-        index,
-        weight,
-        coverage,
-    })
+    Ok(taps.finish())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::warp::CORNERS;
     use crate::{Distortion, Intrinsics};
     use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
 

@@ -166,9 +166,7 @@ pub fn warp_tables_from_poses(
 
     let n_cells = rows * cols;
     let n_cams = poses.len();
-    let mut index = vec![0_i64; n_cams * CORNERS * n_cells];
-    let mut weight = vec![0_f32; n_cams * CORNERS * n_cells];
-    let mut count = vec![0_u32; n_cells];
+    let mut taps = TapTables::new(n_cams, n_cells);
     // Bounded by `cells`, so these conversions are exact.
     let (tv_rows_i, tv_cols_i) = (tv_rows as i64, tv_cols as i64);
     let (rho_max, kap_max) = ((tv_rows - 1) as f64, (tv_cols - 1) as f64);
@@ -204,37 +202,71 @@ pub fn warp_tables_from_poses(
                 if !inside {
                     continue;
                 }
-                let (i0f, j0f) = (rho.floor(), kap.floor());
-                let a = rho - i0f;
-                let b = kap - j0f;
-                // 0 <= rho < rows - 1 and 0 <= kap < cols - 1, so the casts are exact.
-                let (i0, j0) = (i0f as i64, j0f as i64);
-                let i0w = i0 * tv_cols_i;
-                let one_a = 1.0 - a;
-                let one_b = 1.0 - b;
-                let taps = [
-                    (base + i0w + j0, one_a * one_b),
-                    (base + i0w + (j0 + 1), one_a * b),
-                    (base + (i0w + tv_cols_i) + j0, a * one_b),
-                    (base + (i0w + tv_cols_i) + (j0 + 1), a * b),
-                ];
-                for (corner, (idx, w)) in taps.into_iter().enumerate() {
-                    let o = (k * CORNERS + corner) * n_cells + n;
-                    index[o] = idx;
-                    weight[o] = w as f32;
-                }
-                count[n] += 1;
+                taps.put(k, n, base, tv_cols_i, rho, kap);
             }
         }
     }
-    let coverage = count.iter().map(|&m| (m as f32).max(1.0)).collect();
-    Ok(WarpTables {
-        n_cams,
-        n_cells,
-        index,
-        weight,
-        coverage,
-    })
+    Ok(taps.finish())
+}
+
+/// Tables being filled: the four bilinear taps of a (camera, cell) at continuous (row, col)
+/// of camera grids `cols` wide, and the coverage count. Shared by the top-view warp and the
+/// IPM (`crate::ipm`), so both do the same operations in the order of the Python reference's
+/// `bilinear_taps_numpy`.
+pub(crate) struct TapTables {
+    n_cams: usize,
+    n_cells: usize,
+    index: Vec<i64>,
+    weight: Vec<f32>,
+    count: Vec<u32>,
+}
+
+impl TapTables {
+    pub(crate) fn new(n_cams: usize, n_cells: usize) -> TapTables {
+        TapTables {
+            n_cams,
+            n_cells,
+            index: vec![0_i64; n_cams * CORNERS * n_cells],
+            weight: vec![0_f32; n_cams * CORNERS * n_cells],
+            count: vec![0_u32; n_cells],
+        }
+    }
+
+    /// Camera `k` covers cell `n` at (`rho`, `kap`), with `0 <= rho < rows - 1` and
+    /// `0 <= kap < cols - 1`; `base` is the camera's first row in the stacked grids.
+    pub(crate) fn put(&mut self, k: usize, n: usize, base: i64, cols: i64, rho: f64, kap: f64) {
+        let (i0f, j0f) = (rho.floor(), kap.floor());
+        let a = rho - i0f;
+        let b = kap - j0f;
+        // Inside the grid (the caller's check), so the casts are exact.
+        let (i0, j0) = (i0f as i64, j0f as i64);
+        let i0w = i0 * cols;
+        let one_a = 1.0 - a;
+        let one_b = 1.0 - b;
+        let taps = [
+            (base + i0w + j0, one_a * one_b),
+            (base + i0w + (j0 + 1), one_a * b),
+            (base + (i0w + cols) + j0, a * one_b),
+            (base + (i0w + cols) + (j0 + 1), a * b),
+        ];
+        for (corner, (idx, w)) in taps.into_iter().enumerate() {
+            let o = (k * CORNERS + corner) * self.n_cells + n;
+            self.index[o] = idx;
+            self.weight[o] = w as f32;
+        }
+        self.count[n] += 1;
+    }
+
+    pub(crate) fn finish(self) -> WarpTables {
+        let coverage = self.count.iter().map(|&m| (m as f32).max(1.0)).collect();
+        WarpTables {
+            n_cams: self.n_cams,
+            n_cells: self.n_cells,
+            index: self.index,
+            weight: self.weight,
+            coverage,
+        }
+    }
 }
 
 /// (cos, sin) of camera `k`'s optical axis projected onto the ground.
