@@ -21,14 +21,14 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from .config import model_config_from_dict
 from .onnx_runner import OnnxPair
 from .shard_reader import DatasetReader
-from .warp import WarpSpec, warp_tables_numpy
+from .view_tables import view_spec, view_tables
 
 BLOCK = 64  # samples between progress saves
 
@@ -53,32 +53,45 @@ class BevCache:
 def build(bundle: Path, data: Path, out: Path, limit: int | None, threads: int) -> int:
     pair = OnnxPair.open(bundle, threads)
     cfg = model_config_from_dict(pair.manifest["model_config"])
-    spec = WarpSpec.from_model(cfg)
+    spec = view_spec(cfg)  # the bundle's view: its own tables
     reader = DatasetReader(data, mode="auto")
     count = len(reader) if limit is None else min(limit, len(reader))
-    shape = (count, cfg.trunk.out_channels, cfg.bev.rows, cfg.bev.cols)
-    out.mkdir(parents=True, exist_ok=True)
-    meta_path = out / "meta.json"
+    shape = (count, int(pair.manifest["feature_map"]["shape"][1]), cfg.bev.rows, cfg.bev.cols)
     meta = {"bundle": str(bundle), "bundle_sha256": {k: v["sha256"] for k, v in pair.manifest["files"].items()},
             "data": str(data), "shape": list(shape), "done": 0}
+
+    def row(i: int) -> np.ndarray:
+        rig = reader.rows(i, ("vehicle_from_camera", "intrinsics"))
+        tables = view_tables(spec, rig["vehicle_from_camera"], rig["intrinsics"])
+        return pair.bev(pair.features(reader.images(i)), tables)[0]
+
+    fill(out, meta, "bundle_sha256", row)
+    return 0
+
+
+def fill(out: Path, meta: dict[str, Any], source_key: str, row: Callable[[int], np.ndarray]) -> None:
+    """Writes ``row(i)`` as float16 for every sample of ``meta["shape"]`` into ``out/bev.f16``,
+    saving ``meta`` (with ``done``) every ``BLOCK`` samples; continues after the last finished
+    block of an earlier run whose shape and ``meta[source_key]`` (what made the grids) match."""
+    shape = tuple(meta["shape"])
+    count = shape[0]
+    out.mkdir(parents=True, exist_ok=True)
+    meta_path = out / "meta.json"
     if meta_path.exists():
         old = json.loads(meta_path.read_text())
-        if old["shape"] == meta["shape"] and old["bundle_sha256"] == meta["bundle_sha256"]:
+        if old["shape"] == meta["shape"] and old.get(source_key) == meta[source_key]:
             meta["done"] = int(old["done"])
     mode = "r+" if (out / "bev.f16").exists() and meta["done"] > 0 else "w+"
     arr = np.memmap(out / "bev.f16", dtype=np.float16, mode=mode, shape=shape)
     t0, start = time.time(), meta["done"]
     for i in range(start, count):
-        vfc = reader.rows(i, ("vehicle_from_camera",))["vehicle_from_camera"]
-        feats = pair.features(reader.images(i))
-        arr[i] = pair.bev(feats, warp_tables_numpy(vfc, spec))[0].astype(np.float16)
+        arr[i] = row(i).astype(np.float16)
         if (i + 1) % BLOCK == 0 or i + 1 == count:
             arr.flush()
             meta["done"] = i + 1
             meta_path.write_text(json.dumps(meta, indent=1))
             rate = (i + 1 - start) / max(time.time() - t0, 1e-9)
             print(f"{out}: {i + 1}/{count} ({rate:.1f} samples/s)", flush=True)
-    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

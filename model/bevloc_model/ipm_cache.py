@@ -16,23 +16,19 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from .bev_cache import fill
 from .config import model_config_from_dict, to_dict
 from .ipm import IpmSpec, ipm_tables_numpy
 from .network import build_model
 from .network.model import bev_channels
 from .shard_reader import DatasetReader
-
-BLOCK = 64  # samples between progress saves
-
 
 def ipm_config(init: dict[str, Any]) -> dict[str, Any]:
     """The init checkpoint's model config with the IPM view and the matching head."""
@@ -60,32 +56,20 @@ def build(init_path: Path, data: Path, out: Path, limit: int | None, threads: in
     for k, v in sorted(trunk_state(init).items()):
         h.update(k.encode())
         h.update(v.float().numpy().tobytes())
-    out.mkdir(parents=True, exist_ok=True)
-    meta_path = out / "meta.json"
     meta = {"view": "ipm", "init": str(init_path), "trunk_sha256": h.hexdigest(), "data": str(data),
             "shape": list(shape), "model_config": to_dict(cfg), "done": 0}
-    if meta_path.exists():
-        old = json.loads(meta_path.read_text())
-        if old["shape"] == meta["shape"] and old.get("trunk_sha256") == meta["trunk_sha256"]:
-            meta["done"] = int(old["done"])
-    mode = "r+" if (out / "bev.f16").exists() and meta["done"] > 0 else "w+"
-    arr = np.memmap(out / "bev.f16", dtype=np.float16, mode=mode, shape=shape)
-    t0, start = time.time(), meta["done"]
-    with torch.no_grad():
-        for i in range(start, count):
-            rig = reader.rows(i, ("vehicle_from_camera", "intrinsics"))
-            t = ipm_tables_numpy(rig["vehicle_from_camera"], rig["intrinsics"], spec)
-            images = torch.from_numpy(np.ascontiguousarray(reader.images(i)))[None]
-            stacked = model.head.stacked_topviews(model.features(images))
-            bev = model.head.vfm.fuse(stacked, torch.from_numpy(t.index)[None], torch.from_numpy(t.weight)[None],
-                                      torch.from_numpy(t.coverage)[None])
-            arr[i] = bev[0].numpy().astype(np.float16)
-            if (i + 1) % BLOCK == 0 or i + 1 == count:
-                arr.flush()
-                meta["done"] = i + 1
-                meta_path.write_text(json.dumps(meta, indent=1))
-                rate = (i + 1 - start) / max(time.time() - t0, 1e-9)
-                print(f"{out}: {i + 1}/{count} ({rate:.1f} samples/s)", flush=True)
+
+    @torch.no_grad()
+    def row(i: int) -> np.ndarray:
+        rig = reader.rows(i, ("vehicle_from_camera", "intrinsics"))
+        t = ipm_tables_numpy(rig["vehicle_from_camera"], rig["intrinsics"], spec)
+        images = torch.from_numpy(np.ascontiguousarray(reader.images(i)))[None]
+        stacked = model.head.stacked_topviews(model.features(images))
+        bev = model.head.vfm.fuse(stacked, torch.from_numpy(t.index)[None], torch.from_numpy(t.weight)[None],
+                                  torch.from_numpy(t.coverage)[None])
+        return bev[0].numpy()
+
+    fill(out, meta, "trunk_sha256", row)
     return 0
 
 
