@@ -116,7 +116,8 @@ def import_bundle(folder: str | Path, pose_head: str | None = None) -> tuple[Mod
     model = build_model(cfg)
     files = manifest["files"]
     sd = import_trunk(folder / files["trunk"]["file"], cfg, model)
-    sd.update(import_view(folder / files["view"]["file"], cfg))
+    if cfg.view == "linear":  # an IPM bundle's view graph holds no weights (it stacks the feature maps)
+        sd.update(import_view(folder / files["view"]["file"], cfg))
     return cfg, sd
 
 

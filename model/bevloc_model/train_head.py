@@ -300,6 +300,11 @@ def main(argv: list[str] | None = None) -> int:
         weights = {k: v for k, v in weights.items() if k in own and own[k].shape == v.shape}
         print(f"view {cfg.view}: {len(ck['model']) - len(weights)} tensors of {src} left out")
     missing, unexpected = model.load_state_dict(weights, strict=False)
+    if any(k.startswith("head.vrm.") for k in missing):
+        # The View Relation Module is frozen here: fresh, it would feed the head noise.
+        print(f"error: {src} has no View Relation weights (an IPM import?): train the linear view from a "
+              f"linear bundle's import, or give --view ipm", file=sys.stderr)
+        return 2
     if unexpected:
         print(f"error: {src}: weights the model does not have: {unexpected[:5]}", file=sys.stderr)
         return 2

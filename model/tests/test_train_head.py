@@ -18,10 +18,10 @@ from synth_shards import make_dataset
 BUNDLE = Path(__file__).resolve().parents[1] / "artifacts" / "edge" / "f32"
 
 
-def _fake_cache(folder: Path, count: int, seed: int) -> Path:
+def _fake_cache(folder: Path, count: int, seed: int, channels: int) -> Path:
     """A BEV cache of random grids (the trainer does not care where they came from)."""
     folder.mkdir(parents=True)
-    shape = (count, 32, 120, 60)
+    shape = (count, channels, 120, 60)
     arr = np.memmap(folder / "bev.f16", dtype=np.float16, mode="w+", shape=shape)
     arr[:] = np.random.default_rng(seed).normal(size=shape).astype(np.float16)
     arr.flush()
@@ -37,7 +37,9 @@ def test_trains_checkpoints_calibrates_and_resumes(tmp_path: Path) -> None:
     init = tmp_path / "init.pt"
     torch.save({"model_config": to_dict(cfg), "model": sd}, init)
     data = make_dataset(tmp_path / "ds", n=8, k=2, shard_size=4)
-    cache = _fake_cache(tmp_path / "ds.bev", 8, 0)
+    from bevloc_model.network.model import bev_channels
+
+    cache = _fake_cache(tmp_path / "ds.bev", 8, 0, bev_channels(cfg))  # the shipped bundle's view
     out = tmp_path / "run"
     common = ["--train", str(data), "--train-bev", str(cache), "--val", str(data), "--val-bev", str(cache),
               "--out", str(out), "--batch", "2", "--workers", "0", "--val-max", "4", "--threads", "2"]
