@@ -409,6 +409,12 @@ def parse_overrides(items: list[str] | None) -> list[tuple[str, Any]]:
     return out
 
 
+def apply_overrides(data: dict[str, Any], overrides: list[tuple[str, Any]]) -> None:
+    """Sets each dotted key of :func:`parse_overrides`' output in a config dict, in place."""
+    for key, value in overrides:
+        _set_dotted(data, key, value)
+
+
 def _read_toml(path: Path) -> dict[str, Any]:
     try:
         with open(path, "rb") as f:

@@ -23,6 +23,7 @@ is fitted on the validation set and written into ``best.pt``.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import sys
@@ -36,7 +37,8 @@ from torch.utils.data import DataLoader, Dataset
 
 from .bev_cache import BevCache
 from .checkpoint import load_checkpoint, save_atomic
-from .config import LossConfig, ModelConfig, model_config_from_dict, to_dict
+from .config import (ConfigError, LossConfig, ModelConfig, apply_overrides, model_config_from_dict, parse_overrides,
+                     to_dict)
 from .loss import pose_loss
 from .network import BevLocator, build_model
 from .network.matching import Grid, matching_loss
@@ -249,6 +251,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --init: the view module (default: the init file's); ipm needs an IPM "
                          "cache (bevloc_model.ipm_cache) as --train-bev and --val-bev")
     ap.add_argument("--resume", help="a last.pt or committed checkpoint to continue from")
+    ap.add_argument("--set", action="append", default=[],
+                    help="model config override of a fresh head, e.g. matching.feat_dim=16 (not with --resume: "
+                         "the checkpoint's config fixes its weights' shapes)")
     ap.add_argument("--train", required=True)
     ap.add_argument("--train-bev", required=True)
     ap.add_argument("--val", required=True)
@@ -285,14 +290,29 @@ def main(argv: list[str] | None = None) -> int:
         print("error: give --init (imported front end) or --resume", file=sys.stderr)
         return 2
     ck = torch.load(src, map_location="cpu", weights_only=False) if not a.resume else load_checkpoint(src)
-    mc = dict(ck["model_config"])
+    mc = copy.deepcopy(ck["model_config"])
+    if a.set and a.resume:
+        print("error: --set changes a fresh head's config; a resumed run keeps its checkpoint's", file=sys.stderr)
+        return 2
     if a.pose_head is not None and not a.resume:
         mc["pose_head"] = a.pose_head
     if a.view is not None and not a.resume:
         mc["view"] = a.view
-    cfg: ModelConfig = model_config_from_dict(mc, f"{src}:model_config")
+    try:
+        apply_overrides(mc, parse_overrides(a.set))
+        cfg: ModelConfig = model_config_from_dict(mc, f"{src}:model_config")
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     model = build_model(cfg)
     weights = ck["model"]
+    if a.set:
+        # A head of other widths starts fresh where its shapes changed; the rest carries over.
+        own = model.state_dict()
+        changed = [k for k, v in weights.items() if k in own and own[k].shape != v.shape]
+        weights = {k: v for k, v in weights.items() if k not in changed}
+        if changed:
+            print(f"--set: {len(changed)} tensors of {src} start fresh (their shapes changed)")
     if cfg.view != ck["model_config"].get("view", "linear"):
         # Another view module: the trunk carries over; the View Relation weights have no
         # place, and the heads that read the BEV (seg, matching) see other channels.

@@ -94,3 +94,30 @@ def test_sigma_scale_gives_one_sigma_coverage() -> None:
     pred = {"delta": err, "target": np.zeros_like(err), "var": var}
     s = fit_sigma_scale(pred, (0.0, 0.0, 0.0))
     assert np.allclose(s, 2.0, rtol=0.08), s
+
+
+@pytest.mark.skipif(not (BUNDLE / "manifest.json").exists(), reason="no shipped f32 bundle")
+def test_set_widens_a_fresh_head_and_is_refused_on_resume(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from bevloc_model.import_onnx import import_bundle
+    from bevloc_model.network.model import bev_channels
+
+    cfg, sd = import_bundle(BUNDLE, "matching")
+    init = tmp_path / "init.pt"
+    torch.save({"model_config": to_dict(cfg), "model": sd}, init)
+    data = make_dataset(tmp_path / "ds", n=4, k=2, shard_size=4)
+    cache = _fake_cache(tmp_path / "ds.bev", 4, 0, bev_channels(cfg))
+    out = tmp_path / "run"
+    common = ["--train", str(data), "--train-bev", str(cache), "--val", str(data), "--val-bev", str(cache),
+              "--out", str(out), "--batch", "2", "--workers", "0", "--val-max", "2", "--threads", "2",
+              "--budget-min", "100", "--max-samples", "2"]
+    wide = ["--set", "matching.bev_channels=[24, 24]", "--set", "matching.map_channels=[8, 8]"]
+    assert main(["--init", str(init), *wide, *common]) == 0
+    best = load_checkpoint(out / "best.pt")
+    assert best["model_config"]["matching"]["bev_channels"] == [24, 24]
+    assert best["model"]["head.matching.bev_net.3.weight"].shape == (24, 24, 3, 3)
+    assert best["model"]["head.matching.map_net.2.weight"].shape == (8, 8, 3, 3)
+    # The widths are the checkpoint's on a resume: --set there is an error, not ignored.
+    assert main(["--resume", str(out / "last.pt"), *wide, *common]) == 2
+    assert "--set changes a fresh head" in capsys.readouterr().err
+    assert main(["--init", str(init), "--set", "matching.feat_dims=4", *common]) == 2
+    assert "feat_dims" in capsys.readouterr().err

@@ -1,8 +1,10 @@
 //! Cutting a typed graph at named tensors into an independent sub-graph.
 //!
-//! The head graph holds two branches that meet only in its decoder: the map branch (the map
-//! encoder and the queries' positional code, from the map inputs) and the BEV branch (the
-//! reduction CNN and the transformer encoder, from the fused BEV grid). tract runs a graph
+//! The head graph holds two branches that meet only in its decoder: the map branch (from the
+//! map inputs: the matching head's map splat and conv stack, or the regression head's map
+//! encoder and query positions) and the BEV branch (from the fused BEV grid: the matching
+//! head's conv stack and yaw rotations, or the regression head's reduction CNN and
+//! transformer encoder). tract runs a graph
 //! node by node on one thread, and its own pool does not speed up this head's small matrix
 //! products, so the runtime cuts the graph where the manifest's `head_split` says and runs
 //! the two branches on two cores. The cut is exact: the sub-graphs hold the same nodes with
