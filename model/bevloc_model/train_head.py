@@ -13,6 +13,13 @@ encoder's numpy mirror), so the head never sees the same (sample, deviation) pai
     python -m bevloc_model.train_head ... --resume runs/matching/last.pt   (or the committed
         model/checkpoints/matching.pt)
 
+End to end (``--end-to-end``, the IPM view's matching model only): no cache; each sample
+brings its six images and its rig's IPM tables, and the trunk trains with the head (at
+``--trunk-lr`` times the head's learning rate; its batch norms keep their statistics):
+
+    python -m bevloc_model.train_head --resume model/checkpoints/matching.pt --end-to-end \
+        --train data/towns-train --val data/towns-val --out runs/e2e --budget-min 60
+
 Writes ``<out>/last.pt`` (every ``--checkpoint-min`` and at the end: weights, optimizer, step,
 log) and ``<out>/best.pt`` (fp16 weights, config and log; replaced when the held-out towns'
 score improves), ``<out>/log.jsonl``. The budget stops the run cleanly after a checkpoint.
@@ -37,6 +44,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from .bev_cache import BevCache
 from .checkpoint import load_checkpoint, save_atomic
+from .ipm import IpmSpec, ipm_tables_numpy
 from .config import (ConfigError, LossConfig, ModelConfig, apply_overrides, model_config_from_dict, parse_overrides,
                      to_dict)
 from .loss import pose_loss
@@ -49,19 +57,32 @@ ONE_SIGMA = 0.6827
 
 
 class MapPairs(Dataset[dict[str, torch.Tensor]]):
-    """(sample, key) -> cached BEV, map tensors, target, has_cue (no images decoded)."""
+    """(sample, key) -> cached BEV, map tensors, target, has_cue (no images decoded).
 
-    def __init__(self, data: str | Path, bev: str | Path, seed: int, limit: int | None = None) -> None:
+    With ``bev=None`` and an ``ipm`` spec (the end-to-end mode) a sample carries its images
+    and its own rig's IPM tables instead of a cached BEV, so the trunk trains through them."""
+
+    def __init__(self, data: str | Path, bev: str | Path | None, seed: int, limit: int | None = None,
+                 ipm: IpmSpec | None = None) -> None:
         self.reader = DatasetReader(data, mode="auto", seed=seed)
-        self.bev_dir = Path(bev)
-        self.cache = BevCache(bev)
         self.limit = len(self.reader) if limit is None else min(limit, len(self.reader))
-        self.count = min(self.limit, self.cache.count)
+        self.bev_dir = Path(bev) if bev is not None else None
+        self.ipm = ipm
+        if self.bev_dir is None:
+            if ipm is None:
+                raise ValueError(f"{data}: neither a BEV cache nor the IPM tables to compute the BEV from images")
+            self.cache = None
+            self.count = self.limit
+        else:
+            self.cache = BevCache(self.bev_dir)
+            self.count = min(self.limit, self.cache.count)
         if self.count == 0:
-            raise ValueError(f"{bev}: no cached BEV grids for {data}")
+            raise ValueError(f"{bev or data}: no samples")
 
     def cached(self) -> int:
-        """Samples cached now (the cache may still be growing)."""
+        """Samples cached now (the cache may still be growing); every sample from images."""
+        if self.bev_dir is None:
+            return self.limit
         done = int(json.loads((self.bev_dir / "meta.json").read_text())["done"])
         return min(self.limit, done)
 
@@ -83,7 +104,14 @@ class MapPairs(Dataset[dict[str, torch.Tensor]]):
             out = {"map": np.asarray(enc.data, np.float32), "element_mask": np.asarray(enc.element_mask, np.float32),
                    "vector_mask": np.asarray(enc.vector_mask, np.float32), "target": np.array(target, np.float32),
                    "has_cue": np.array(int(bool(enc.has_cue)), np.uint8)}
-        out["bev"] = self.cache.bev(i).astype(np.float32)
+        if self.cache is not None:
+            out["bev"] = self.cache.bev(i).astype(np.float32)
+        else:
+            assert self.ipm is not None
+            rig = r.rows(i, ("vehicle_from_camera", "intrinsics"))
+            t = ipm_tables_numpy(rig["vehicle_from_camera"], rig["intrinsics"], self.ipm)
+            out.update({"images": r.images(i), "ipm_index": t.index, "ipm_weight": t.weight,
+                        "ipm_coverage": t.coverage})
         out["sample_index"] = np.array(i, np.int64)
         return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in out.items()}
 
@@ -123,13 +151,36 @@ def _frozen_front(model: BevLocator) -> list[torch.nn.Parameter]:
     return params
 
 
+def _frozen_trunk_bn(model: BevLocator) -> list[torch.nn.Parameter]:
+    """The end-to-end mode: every parameter but the auxiliary seg head's trains; the trunk's
+    batch norms keep their statistics (``model.trunk.eval()`` in the loop), so only its
+    weights move. Returns the trunk's parameters (they get their own learning rate)."""
+    trunk = []
+    for name, p in model.named_parameters():
+        aux = name.startswith("head.seg.")
+        p.requires_grad_(not aux)
+        if name.startswith("trunk."):
+            trunk.append(p)
+    return trunk
+
+
+def bev_of(model: BevLocator, b: dict[str, torch.Tensor]) -> torch.Tensor:
+    """A batch's BEV grid: the cached one, or (end to end) the trunk's features on the ground
+    with each sample's IPM tables."""
+    if "bev" in b:
+        return b["bev"]
+    feats = model.features(b["images"])
+    return model.head.vfm.fuse(model.head.stacked_topviews(feats), b["ipm_index"], b["ipm_weight"], b["ipm_coverage"])
+
+
 def run_head(model: BevLocator, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
-    """(delta, sigma, logits) of a batch from its cached BEV; sigma and logits only for the
+    """(delta, sigma, logits) of a batch from its BEV; sigma and logits only for the
     matching head."""
+    bev = bev_of(model, b)
     if model.head.matching is not None:
-        mo = model.head.matching(b["bev"], b["map"], b["element_mask"], b["vector_mask"])
+        mo = model.head.matching(bev, b["map"], b["element_mask"], b["vector_mask"])
         return mo.delta, mo.sigma, mo.logits
-    return model.head.from_bev(b["bev"], b["map"], b["element_mask"], b["vector_mask"]).delta, None, None
+    return model.head.from_bev(bev, b["map"], b["element_mask"], b["vector_mask"]).delta, None, None
 
 
 @torch.no_grad()
@@ -255,9 +306,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="model config override of a fresh head, e.g. matching.feat_dim=16 (not with --resume: "
                          "the checkpoint's config fixes its weights' shapes)")
     ap.add_argument("--train", required=True)
-    ap.add_argument("--train-bev", required=True)
+    ap.add_argument("--train-bev", help="the training set's BEV cache (not with --end-to-end)")
     ap.add_argument("--val", required=True)
-    ap.add_argument("--val-bev", required=True)
+    ap.add_argument("--val-bev", help="the validation set's BEV cache (not with --end-to-end)")
+    ap.add_argument("--end-to-end", action="store_true",
+                    help="train the trunk too, through the IPM view, from the images (no BEV cache)")
+    ap.add_argument("--trunk-lr", type=float, default=0.3,
+                    help="the trunk's learning rate as a fraction of --lr (--end-to-end)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--budget-min", type=float, required=True, help="stop (after a checkpoint) after this long")
     ap.add_argument("--batch", type=int, default=16)
@@ -277,6 +332,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--workers", type=int, default=1)
     a = ap.parse_args(argv)
+    if not a.end_to_end and (a.train_bev is None or a.val_bev is None):
+        print("error: give --train-bev and --val-bev (the BEV caches), or --end-to-end", file=sys.stderr)
+        return 2
     t_start = time.time()
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
@@ -303,6 +361,10 @@ def main(argv: list[str] | None = None) -> int:
         cfg: ModelConfig = model_config_from_dict(mc, f"{src}:model_config")
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
+        return 2
+    if a.end_to_end and (cfg.view != "ipm" or cfg.pose_head != "matching"):
+        print(f"error: --end-to-end trains the IPM view's matching model; {src} is view {cfg.view}, "
+              f"head {cfg.pose_head}", file=sys.stderr)
         return 2
     model = build_model(cfg)
     weights = ck["model"]
@@ -331,11 +393,25 @@ def main(argv: list[str] | None = None) -> int:
     # A CUDA GPU when there is one (the same command runs there), else the CPU threads.
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     model.to(device)
-    params = _frozen_front(model)
-    opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=1e-4)
+    if a.end_to_end:
+        trunk_params = _frozen_trunk_bn(model)
+        trunk_ids = {id(p) for p in trunk_params}
+        params = [p for p in model.parameters() if p.requires_grad]
+        groups = [{"params": [p for p in params if id(p) not in trunk_ids], "lr_mult": 1.0},
+                  {"params": trunk_params, "lr_mult": a.trunk_lr}]
+    else:
+        params = _frozen_front(model)
+        groups = [{"params": params, "lr_mult": 1.0}]
+    opt = torch.optim.AdamW(groups, lr=a.lr, weight_decay=1e-4)
     if a.resume:
         if "optimizer" in ck:
-            opt.load_state_dict(ck["optimizer"])
+            try:
+                opt.load_state_dict(ck["optimizer"])
+            except ValueError:
+                # A head-only run's state resumed end to end (or back): other parameter groups.
+                print(f"{src}: its optimizer state has other parameter groups; the optimizer starts fresh")
+            for g in opt.param_groups:  # the multipliers are this run's, not the checkpoint's
+                g["lr_mult"] = a.trunk_lr if g is opt.param_groups[-1] and a.end_to_end else 1.0
         state.update({k: ck["train_state"][k] for k in state if k in ck.get("train_state", {})})
         if a.new_cycle:
             state["cycle_start"] = state["samples"]
@@ -343,8 +419,9 @@ def main(argv: list[str] | None = None) -> int:
     elif missing:
         print(f"initialised from {src}; fresh: {len(missing)} tensors (the head)")
 
-    train = MapPairs(a.train, a.train_bev, a.seed, a.train_limit)
-    val = MapPairs(a.val, a.val_bev, a.seed)
+    spec = IpmSpec.from_model(cfg) if a.end_to_end else None
+    train = MapPairs(a.train, None if a.end_to_end else a.train_bev, a.seed, a.train_limit, spec)
+    val = MapPairs(a.val, None if a.end_to_end else a.val_bev, a.seed, None, spec)
     grid = Grid.of(cfg)
     sampler = FreshPairs(train.cached, a.seed, state["epoch"], state["start"])
     loader = DataLoader(train, batch_size=a.batch, sampler=sampler, num_workers=a.workers,
@@ -380,6 +457,7 @@ def main(argv: list[str] | None = None) -> int:
         s = summarize(predict(model, val_loader))
         s.update({"step": state["step"], "samples": state["samples"], "minutes": (time.time() - t_start) / 60})
         model.train()
+        model.trunk.eval()  # its batch norms keep their statistics (end to end too)
         if state["best"] is None or s["score"] < state["best"]["score"]:
             state["best"] = s
             save_atomic({**_fp16_payload(model), **provenance(), "train_state": dict(state), "val": s},
@@ -395,14 +473,16 @@ def main(argv: list[str] | None = None) -> int:
     run_loss: list[float] = []
     for batch in loader:
         for g in opt.param_groups:
-            g["lr"] = lr_at(state["samples"])
+            g["lr"] = lr_at(state["samples"]) * g["lr_mult"]
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=device.type == "cuda"):
             if model.head.matching is not None:
-                mo = model.head.matching(batch["bev"], batch["map"], batch["element_mask"], batch["vector_mask"])
+                mo = model.head.matching(bev_of(model, batch), batch["map"], batch["element_mask"],
+                                         batch["vector_mask"])
                 loss, parts = matching_loss(mo, batch["target"], grid, cfg.target_scale(), a.mean_weight)
             else:  # the paper's head, for the A/B: its normalised Smooth-L1 (loss.py)
-                delta = model.head.from_bev(batch["bev"], batch["map"], batch["element_mask"], batch["vector_mask"]).delta
+                delta = model.head.from_bev(bev_of(model, batch), batch["map"], batch["element_mask"],
+                                            batch["vector_mask"]).delta
                 loss, *_ = pose_loss(delta, batch["target"], torch.tensor(cfg.target_scale()), LossConfig())
                 parts = {}
         opt.zero_grad(set_to_none=True)

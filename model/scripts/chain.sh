@@ -5,8 +5,11 @@
 # artifact worse than the shipped one on today's Tokyo pairs).
 #
 #   bash model/scripts/chain.sh --budget-min 60 [--resume model/checkpoints/matching.pt]
-#        [--data data] [--train-count 16000] [--train-seed 100] [--view linear|ipm] [--no-ship]
-#        [-- TRAIN_HEAD_ARGS...]
+#        [--data data] [--train-count 16000] [--train-seed 100] [--view linear|ipm] [--end-to-end]
+#        [--no-ship] [-- TRAIN_HEAD_ARGS...]
+#
+# --end-to-end: the trunk trains too, through the IPM view, from the images (train_head
+# --end-to-end; no BEV caches are built, each step runs the trunk on its six images).
 #
 # --view: the view module of a fresh head (default: the resumed checkpoint's, else ipm):
 # ipm caches the IPM BEV of the frozen trunk (bevloc_model.ipm_cache) instead of the View
@@ -22,7 +25,7 @@
 # device in train_head (bf16 where the GPU has it). Needs the model venv (torch) and cargo.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-budget=60; resume=""; data=data; count=16000; seed=100; ship=1; view=""; extra=()
+budget=60; resume=""; data=data; count=16000; seed=100; ship=1; view=""; e2e=0; extra=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --budget-min) budget="$2"; shift 2;;
@@ -32,6 +35,7 @@ while [ $# -gt 0 ]; do
     --train-seed) seed="$2"; shift 2;;
     --no-ship) ship=0; shift;;
     --view) view="$2"; shift 2;;
+    --end-to-end) e2e=1; shift;;
     --) shift; extra=("$@"); break;;
     *) echo "chain.sh: unknown argument $1" >&2; exit 2;;
   esac
@@ -59,16 +63,22 @@ if [ "$view" = ipm ]; then
 else
   cache_mod=bevloc_model.bev_cache; ext=bev
 fi
-$py -m $cache_mod --data "$data/towns-val" --out "$data/towns-val.$ext"
-# The training cache grows while the head trains on what is cached so far.
-$py -m $cache_mod --data "$train" --out "$train.$ext" --threads 1 &
-cache_pid=$!
-until [ -f "$train.$ext/meta.json" ]; do sleep 5; done
 init=(--init runs/imported.pt --view "$view")
 [ -n "$resume" ] && init=(--resume "$resume")
-$py -m bevloc_model.train_head "${init[@]}" --train "$train" --train-bev "$train.$ext" \
-    --val "$data/towns-val" --val-bev "$data/towns-val.$ext" --out runs/matching --budget-min "$budget" "${extra[@]}"
-kill "$cache_pid" 2>/dev/null || true
+common=(--train "$train" --val "$data/towns-val" --out runs/matching --budget-min "$budget")
+if [ "$e2e" = 1 ]; then
+  [ "$view" = ipm ] || { echo "chain.sh: --end-to-end trains the IPM view (this run's view is $view)" >&2; exit 2; }
+  $py -m bevloc_model.train_head "${init[@]}" --end-to-end "${common[@]}" "${extra[@]}"
+else
+  $py -m $cache_mod --data "$data/towns-val" --out "$data/towns-val.$ext"
+  # The training cache grows while the head trains on what is cached so far.
+  $py -m $cache_mod --data "$train" --out "$train.$ext" --threads 1 &
+  cache_pid=$!
+  until [ -f "$train.$ext/meta.json" ]; do sleep 5; done
+  $py -m bevloc_model.train_head "${init[@]}" --train-bev "$train.$ext" --val-bev "$data/towns-val.$ext" \
+      "${common[@]}" "${extra[@]}"
+  kill "$cache_pid" 2>/dev/null || true
+fi
 if [ ! -f runs/matching/best.pt ]; then
   echo "chain: no validation beat the resumed checkpoint; nothing to commit or ship"
   exit 0

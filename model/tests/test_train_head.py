@@ -121,3 +121,49 @@ def test_set_widens_a_fresh_head_and_is_refused_on_resume(tmp_path: Path, capsys
     assert "--set changes a fresh head" in capsys.readouterr().err
     assert main(["--init", str(init), "--set", "matching.feat_dims=4", *common]) == 2
     assert "feat_dims" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not (BUNDLE / "manifest.json").exists(), reason="no shipped f32 bundle")
+def test_end_to_end_trains_the_trunk_through_the_ipm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--end-to-end: no BEV cache; the trunk's weights move (at their own learning rate), its
+    batch-norm statistics do not, and the BEV it computes is the IPM cache's."""
+    from bevloc_model.import_onnx import import_bundle
+    from bevloc_model.ipm_cache import build as build_ipm_cache
+
+    cfg, sd = import_bundle(BUNDLE, "matching")
+    assert cfg.view == "ipm"
+    init = tmp_path / "init.pt"
+    torch.save({"model_config": to_dict(cfg), "model": sd}, init)
+    data = make_dataset(tmp_path / "ds", n=4, k=2, shard_size=4)
+    common = ["--train", str(data), "--val", str(data), "--batch", "2", "--workers", "0", "--val-max", "2",
+              "--threads", "2", "--budget-min", "100", "--max-samples", "2", "--seed", "3"]
+    assert main(["--init", str(init), "--view", "ipm", "--end-to-end", "--trunk-lr", "0.5", "--out",
+                 str(tmp_path / "e2e"), *common]) == 0
+    e2e = load_checkpoint(tmp_path / "e2e" / "last.pt")
+    conv, bn = "trunk.backbone.body.0.0.weight", "trunk.backbone.body.0.1.running_mean"
+    assert not torch.equal(e2e["model"][conv], sd[conv].half())
+    assert torch.equal(e2e["model"][bn], sd[bn].half())
+    groups = e2e["optimizer"]["param_groups"]
+    assert [g["lr_mult"] for g in groups] == [1.0, 0.5] and groups[1]["lr"] == pytest.approx(groups[0]["lr"] * 0.5)
+    # The BEV it computes from a sample's images and rig is the IPM cache's of the same trunk.
+    from bevloc_model.ipm import IpmSpec
+    from bevloc_model.network import build_model
+    from bevloc_model.train_head import MapPairs, bev_of
+
+    cache = tmp_path / "ds.ipm"
+    assert build_ipm_cache(init, data, cache, None, 2) == 0
+    model = build_model(cfg)
+    model.load_state_dict(sd, strict=False)
+    model.eval()
+    pairs = MapPairs(data, None, 3, ipm=IpmSpec.from_model(cfg))
+    cached = MapPairs(data, cache, 3)
+    item = {k: v[None] for k, v in pairs[(1, 0)].items()}
+    with torch.no_grad():
+        bev = bev_of(model, item)[0]
+    ref = cached[(1, 0)]["bev"]
+    assert "bev" not in item and ref.shape == bev.shape
+    assert torch.allclose(bev, ref, atol=2e-2 * float(ref.abs().max()))
+    assert float((bev - ref).abs().max()) > 0  # computed, not read from the cache
+    # Head-only needs its caches; end to end needs the IPM view.
+    assert main(["--init", str(init), "--out", str(tmp_path / "x"), *common]) == 2
+    assert "--end-to-end" in capsys.readouterr().err
