@@ -9,6 +9,7 @@ with the CPU it ran on:
 - docs/figures/eval-tokyo.json (+ .cdf.png): `bevloc-host eval --json`, accuracy through the runtime;
 - docs/figures/demo.json: `bevloc-host demo`'s out/demo/summary.json;
 - docs/figures/ort-ratio-<variant>.json: `benches/ort_ratio.py --json`;
+- docs/figures/scaling.json: `benches/scaling_table.py` (the scaling bench's medians);
 - model/artifacts/edge/<variant>/manifest.json: the shipped model's onnxruntime evaluation on
   Tokyo (written by ship.sh), MACs and files;
 - benches/step_ir_baseline.json: the instruction gate's baseline;
@@ -160,6 +161,24 @@ def ratio_section() -> list[str]:
     return out
 
 
+def scaling_section() -> list[str]:
+    out = ["## Sizing an ECU: the step against the work (two pinned cores)", ""]
+    path = RECORDS / "scaling.json"
+    if not path.exists():
+        return out + ["No record yet: `taskset -c 0,1 cargo bench -p bevloc-benches --bench scaling` then "
+                      "`python3 benches/scaling_table.py` writes one."]
+    r = load(path)
+    out.append(source_line(f"{r['pinned']} {r['command']}; python3 benches/scaling_table.py", r["cpu"],
+                           f"Bundle {r['bundle']}, {r['date']}; criterion medians of the whole step (decode, "
+                           "resize, map, graphs, pose). 0 elements in range is the unconstrained pass-through "
+                           "(no inference); absent cameras are the back ones, skipped (the set is degraded); "
+                           "elements beyond the bench pose's own are poles at fixed spots.", r.get("note")))
+    out += ["", "| map elements in range | cameras present | 1 thread (ms) | 2 threads (ms) |", "|---|---|---|---|"]
+    for row in need(r, "rows", path):
+        out.append(f"| {row['elements']} | {row['cameras']} | {row['ms_1t']:.1f} | {row['ms_2t']:.1f} |")
+    return out
+
+
 def measured_section() -> list[str]:
     path = RECORDS / "measured.json"
     r = load(path)
@@ -178,7 +197,8 @@ def page() -> str:
              "figure names its command and the machine it was taken on. To refresh one, rerun its "
              "command with `--json` into `docs/figures/` (the demo: copy `out/demo/summary.json` to "
              "`docs/figures/demo.json`) and rerun the script.", ""]
-    for section in (eval_section, model_section, demo_section, ratio_section, measured_section):
+    for section in (eval_section, model_section, demo_section, ratio_section, scaling_section,
+                    measured_section):
         parts += section() + [""]
     return "\n".join(parts).rstrip() + "\n"
 
