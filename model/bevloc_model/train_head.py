@@ -173,6 +173,44 @@ def bev_of(model: BevLocator, b: dict[str, torch.Tensor]) -> torch.Tensor:
     return model.head.vfm.fuse(model.head.stacked_topviews(feats), b["ipm_index"], b["ipm_weight"], b["ipm_coverage"])
 
 
+# How far a cached IPM grid may be from the model's own (relative to the grid's largest
+# value): fp16 storage and fp16 checkpoint weights stay well inside it (measured: 0.0039
+# absolute); a trunk trained further (end to end) does not.
+CACHE_TRUNK_TOL = 0.02
+
+
+@torch.no_grad()
+def check_cache_trunk(model: BevLocator, data: str | Path, cache_dir: str | Path, src: str,
+                      samples: tuple[int, ...] = (0, 1)) -> float:
+    """Refuses (``ValueError`` naming the cache) an IPM cache that another trunk than the
+    model's made: the head would train on BEV grids the shipped model never computes (a
+    cache from the imported bundle under a checkpoint whose trunk trained end to end).
+    Recomputes the given samples from their images; returns the largest relative difference."""
+    cfg = model.cfg
+    pairs = MapPairs(data, None, seed=0, ipm=IpmSpec.from_model(cfg))
+    cache = BevCache(Path(cache_dir))
+    was_training = model.training
+    model.eval()
+    worst = 0.0
+    try:
+        for i in samples:
+            if i >= min(cache.count, pairs.count):
+                continue
+            b = {k: v[None].to(next(model.parameters()).device) for k, v in pairs[(i, 0)].items()}
+            ours = bev_of(model, b)[0].float().cpu().numpy()
+            cached = cache.bev(i).astype(np.float32)
+            rel = float(np.abs(ours - cached).max() / max(float(np.abs(cached).max()), 1e-6))
+            worst = max(worst, rel)
+            if rel > CACHE_TRUNK_TOL:
+                raise ValueError(
+                    f"{cache_dir}: its BEV grids come from another trunk than {src}'s (sample {i}: largest "
+                    f"difference {rel:.3f} of the grid's range, tolerance {CACHE_TRUNK_TOL}); rebuild it with "
+                    f"python -m bevloc_model.ipm_cache --init {src} --data {data} --out CACHE, or train --end-to-end")
+    finally:
+        model.train(was_training)
+    return worst
+
+
 def run_head(model: BevLocator, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
     """(delta, sigma, logits) of a batch from its BEV; sigma and logits only for the
     matching head."""
@@ -422,6 +460,13 @@ def main(argv: list[str] | None = None) -> int:
     spec = IpmSpec.from_model(cfg) if a.end_to_end else None
     train = MapPairs(a.train, None if a.end_to_end else a.train_bev, a.seed, a.train_limit, spec)
     val = MapPairs(a.val, None if a.end_to_end else a.val_bev, a.seed, None, spec)
+    if not a.end_to_end and cfg.view == "ipm":
+        try:
+            for d, c in ((a.train, a.train_bev), (a.val, a.val_bev)):
+                check_cache_trunk(model, d, c, src)
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
     grid = Grid.of(cfg)
     sampler = FreshPairs(train.cached, a.seed, state["epoch"], state["start"])
     loader = DataLoader(train, batch_size=a.batch, sampler=sampler, num_workers=a.workers,

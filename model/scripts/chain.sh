@@ -65,14 +65,20 @@ else
 fi
 init=(--init runs/imported.pt --view "$view")
 [ -n "$resume" ] && init=(--resume "$resume")
+# The IPM caches come from the trunk that trains on them: the resumed checkpoint's (its trunk
+# may have trained end to end since the shipped bundle), else the shipped one's import.
+# train_head refuses a cache another trunk made; a cache from another source is rebuilt.
+cache_init=runs/imported.pt
+[ -n "$resume" ] && [ "$view" = ipm ] && cache_init="$resume"
 common=(--train "$train" --val "$data/towns-val" --out runs/matching --budget-min "$budget")
 if [ "$e2e" = 1 ]; then
   [ "$view" = ipm ] || { echo "chain.sh: --end-to-end trains the IPM view (this run's view is $view)" >&2; exit 2; }
   $py -m bevloc_model.train_head "${init[@]}" --end-to-end "${common[@]}" "${extra[@]}"
 else
-  $py -m $cache_mod --data "$data/towns-val" --out "$data/towns-val.$ext"
+  src=(); [ "$view" = ipm ] && src=(--init "$cache_init")
+  $py -m $cache_mod "${src[@]}" --data "$data/towns-val" --out "$data/towns-val.$ext"
   # The training cache grows while the head trains on what is cached so far.
-  $py -m $cache_mod --data "$train" --out "$train.$ext" --threads 1 &
+  $py -m $cache_mod "${src[@]}" --data "$train" --out "$train.$ext" --threads 1 &
   cache_pid=$!
   until [ -f "$train.$ext/meta.json" ]; do sleep 5; done
   $py -m bevloc_model.train_head "${init[@]}" --train-bev "$train.$ext" --val-bev "$data/towns-val.$ext" \

@@ -29,6 +29,14 @@ def _fake_cache(folder: Path, count: int, seed: int, channels: int) -> Path:
     return folder
 
 
+def _ipm_cache(init: Path, data: Path, folder: Path) -> Path:
+    """The IPM cache of ``init``'s trunk (what train_head checks a cache against)."""
+    from bevloc_model.ipm_cache import build as build_ipm_cache
+
+    assert build_ipm_cache(init, data, folder, None, 2) == 0
+    return folder
+
+
 @pytest.mark.skipif(not (BUNDLE / "manifest.json").exists(), reason="no shipped f32 bundle")
 def test_trains_checkpoints_calibrates_and_resumes(tmp_path: Path) -> None:
     from bevloc_model.import_onnx import import_bundle
@@ -37,9 +45,7 @@ def test_trains_checkpoints_calibrates_and_resumes(tmp_path: Path) -> None:
     init = tmp_path / "init.pt"
     torch.save({"model_config": to_dict(cfg), "model": sd}, init)
     data = make_dataset(tmp_path / "ds", n=8, k=2, shard_size=4)
-    from bevloc_model.network.model import bev_channels
-
-    cache = _fake_cache(tmp_path / "ds.bev", 8, 0, bev_channels(cfg))  # the shipped bundle's view
+    cache = _ipm_cache(init, data, tmp_path / "ds.ipm")  # the shipped bundle's view
     out = tmp_path / "run"
     common = ["--train", str(data), "--train-bev", str(cache), "--val", str(data), "--val-bev", str(cache),
               "--out", str(out), "--batch", "2", "--workers", "0", "--val-max", "4", "--threads", "2"]
@@ -78,6 +84,7 @@ def test_trains_checkpoints_calibrates_and_resumes(tmp_path: Path) -> None:
     # weights stay, the held-out record and the resumable best are measured again.
     from bevloc_model.calibrate import main as calibrate
 
+    best = load_checkpoint(out / "best.pt")  # the later runs' validations may have replaced it
     recal = tmp_path / "recal.pt"
     assert calibrate(["--checkpoint", str(out / "best.pt"), "--val", str(data), "--val-bev", str(cache),
                       "--out", str(recal), "--val-max", "4"]) == 0
@@ -99,13 +106,12 @@ def test_sigma_scale_gives_one_sigma_coverage() -> None:
 @pytest.mark.skipif(not (BUNDLE / "manifest.json").exists(), reason="no shipped f32 bundle")
 def test_set_widens_a_fresh_head_and_is_refused_on_resume(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from bevloc_model.import_onnx import import_bundle
-    from bevloc_model.network.model import bev_channels
 
     cfg, sd = import_bundle(BUNDLE, "matching")
     init = tmp_path / "init.pt"
     torch.save({"model_config": to_dict(cfg), "model": sd}, init)
     data = make_dataset(tmp_path / "ds", n=4, k=2, shard_size=4)
-    cache = _fake_cache(tmp_path / "ds.bev", 4, 0, bev_channels(cfg))
+    cache = _ipm_cache(init, data, tmp_path / "ds.ipm")
     out = tmp_path / "run"
     common = ["--train", str(data), "--train-bev", str(cache), "--val", str(data), "--val-bev", str(cache),
               "--out", str(out), "--batch", "2", "--workers", "0", "--val-max", "2", "--threads", "2",
@@ -167,3 +173,25 @@ def test_end_to_end_trains_the_trunk_through_the_ipm(tmp_path: Path, capsys: pyt
     # Head-only needs its caches; end to end needs the IPM view.
     assert main(["--init", str(init), "--out", str(tmp_path / "x"), *common]) == 2
     assert "--end-to-end" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not (BUNDLE / "manifest.json").exists(), reason="no shipped f32 bundle")
+def test_a_cache_from_another_trunk_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A head-only run checks that its IPM caches are its own trunk's: grids another trunk made
+    (here random ones) are refused, naming the cache and the command that rebuilds it."""
+    from bevloc_model.import_onnx import import_bundle
+    from bevloc_model.network.model import bev_channels
+
+    cfg, sd = import_bundle(BUNDLE, "matching")
+    init = tmp_path / "init.pt"
+    torch.save({"model_config": to_dict(cfg), "model": sd}, init)
+    data = make_dataset(tmp_path / "ds", n=4, k=2, shard_size=4)
+    foreign = _fake_cache(tmp_path / "foreign.ipm", 4, 0, bev_channels(cfg))
+    own = _ipm_cache(init, data, tmp_path / "ds.ipm")
+    args = ["--init", str(init), "--train", str(data), "--val", str(data), "--out", str(tmp_path / "run"),
+            "--batch", "2", "--workers", "0", "--val-max", "2", "--threads", "2", "--budget-min", "100",
+            "--max-samples", "2"]
+    assert main([*args, "--train-bev", str(own), "--val-bev", str(foreign)]) == 2
+    err = capsys.readouterr().err
+    assert str(foreign) in err and "another trunk" in err and "bevloc_model.ipm_cache --init" in err
+    assert main([*args, "--train-bev", str(own), "--val-bev", str(own)]) == 0
