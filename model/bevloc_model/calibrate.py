@@ -1,7 +1,11 @@
 """Re-validate a matching checkpoint and re-fit its sigma calibration on held-out towns.
 
     python -m bevloc_model.calibrate --checkpoint model/checkpoints/matching.pt \
-        --val data/towns-val --val-bev data/towns-val.bev --out runs/calibrated.pt
+        --val data/towns-val [--val-bev data/towns-val.ipm] --out runs/calibrated.pt
+
+Without ``--val-bev`` an IPM checkpoint's BEV is computed from the images with its own trunk
+(the only way for one whose trunk trained end to end); a given IPM cache is checked against
+that trunk first (:func:`bevloc_model.train_head.check_cache_trunk`).
 
 For a checkpoint whose weights stay but whose readout changed (the blend of the peak window
 and the full mean, :meth:`MatchingHead.readout`): the held-out figures (``val``, also the
@@ -22,14 +26,15 @@ from torch.utils.data import DataLoader
 from .checkpoint import load_checkpoint, save_atomic
 from .config import model_config_from_dict
 from .network import build_model
-from .train_head import MapPairs, _fp16_payload, calibrate_sigma, summarize
+from .ipm import IpmSpec
+from .train_head import MapPairs, _fp16_payload, calibrate_sigma, check_cache_trunk, summarize
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", required=True, help="a matching checkpoint (best.pt, last.pt or committed)")
     ap.add_argument("--val", required=True)
-    ap.add_argument("--val-bev", required=True)
+    ap.add_argument("--val-bev", default=None, help="the BEV cache (default for an IPM checkpoint: from the images)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--val-max", type=int, default=1000, help="pairs (the trainer's default)")
     ap.add_argument("--seed", type=int, default=7, help="the trainer's seed (deviation draws)")
@@ -45,7 +50,16 @@ def main(argv: list[str] | None = None) -> int:
     model = build_model(cfg)
     model.load_state_dict(ck["model"], strict=False)
     model.float().eval()
-    val = MapPairs(a.val, a.val_bev, a.seed)
+    if a.val_bev is None and cfg.view != "ipm":
+        print(f"error: {a.checkpoint}: view {cfg.view} needs --val-bev (its BEV cache)", file=sys.stderr)
+        return 2
+    try:
+        if a.val_bev is not None and cfg.view == "ipm":
+            check_cache_trunk(model, a.val, a.val_bev, a.checkpoint)
+        val = MapPairs(a.val, a.val_bev, a.seed, ipm=IpmSpec.from_model(cfg) if a.val_bev is None else None)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     pairs = [(i, 0) for i in range(min(val.count, a.val_max))]
     loader = DataLoader(val, batch_size=32, sampler=pairs, num_workers=0)
     calib, pred = calibrate_sigma(model, loader)

@@ -170,6 +170,13 @@ def test_end_to_end_trains_the_trunk_through_the_ipm(tmp_path: Path, capsys: pyt
     assert "bev" not in item and ref.shape == bev.shape
     assert torch.allclose(bev, ref, atol=2e-2 * float(ref.abs().max()))
     assert float((bev - ref).abs().max()) > 0  # computed, not read from the cache
+    # Its sigma is re-fitted from the images too (no cache holds its trunk's BEV).
+    from bevloc_model.calibrate import main as calibrate
+
+    recal = tmp_path / "e2e-recal.pt"
+    assert calibrate(["--checkpoint", str(tmp_path / "e2e" / "last.pt"), "--val", str(data), "--out", str(recal),
+                      "--val-max", "2"]) == 0
+    assert load_checkpoint(recal)["sigma_calibration"]["pairs"] == 2
     # Head-only needs its caches; end to end needs the IPM view.
     assert main(["--init", str(init), "--out", str(tmp_path / "x"), *common]) == 2
     assert "--end-to-end" in capsys.readouterr().err
