@@ -71,6 +71,11 @@ init=(--init runs/imported.pt --view "$view")
 cache_init=runs/imported.pt
 [ -n "$resume" ] && [ "$view" = ipm ] && cache_init="$resume"
 common=(--train "$train" --val "$data/towns-val" --out runs/matching --budget-min "$budget")
+# The committed log is the checkpoint's whole history: a resumed run into a fresh folder
+# starts its log from the checkpoint's, so the replaced log keeps the earlier runs' lines.
+if [ -n "$resume" ] && [ -f "${resume%.pt}.log.jsonl" ] && [ ! -s runs/matching/log.jsonl ]; then
+  mkdir -p runs/matching && cp "${resume%.pt}.log.jsonl" runs/matching/log.jsonl
+fi
 if [ "$e2e" = 1 ]; then
   [ "$view" = ipm ] || { echo "chain.sh: --end-to-end trains the IPM view (this run's view is $view)" >&2; exit 2; }
   $py -m bevloc_model.train_head "${init[@]}" --end-to-end "${common[@]}" "${extra[@]}"
