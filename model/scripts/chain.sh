@@ -68,8 +68,7 @@ init=(--init runs/imported.pt --view "$view")
 # The IPM caches come from the trunk that trains on them: the resumed checkpoint's (its trunk
 # may have trained end to end since the shipped bundle), else the shipped one's import.
 # train_head refuses a cache another trunk made; a cache from another source is rebuilt.
-cache_init=runs/imported.pt
-[ -n "$resume" ] && [ "$view" = ipm ] && cache_init="$resume"
+cache_init="${resume:-runs/imported.pt}"
 common=(--train "$train" --val "$data/towns-val" --out runs/matching --budget-min "$budget")
 # The committed log is the checkpoint's whole history: a resumed run into a fresh folder
 # starts its log from the checkpoint's, so the replaced log keeps the earlier runs' lines.
