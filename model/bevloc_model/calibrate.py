@@ -73,7 +73,10 @@ def main(argv: list[str] | None = None) -> int:
                 Path(a.out))
     print(f"val score {old.get('score', float('nan')):.4f} -> {s['score']:.4f}; "
           + " ".join(f"mae_{ax} {s[f'mae_{ax}']:.3f}" for ax in ("x", "y", "yaw")))
-    print(f"sigma scale {[round(v, 3) for v in calib['scale']]} -> coverage on val {calib['coverage_val']}")
+    r3 = lambda xs: [round(float(v), 3) for v in xs]  # noqa: E731
+    print(f"sigma scale without a cue {r3(calib['scale'][0])}, with one {r3(calib['scale'][1])} -> coverage on val "
+          f"{r3(calib['coverage_val'])} (no cue {r3(calib['coverage_val_no_cue'])}, {calib['pairs'] - calib['pairs_cue']} "
+          f"pairs; cue {r3(calib['coverage_val_cue'])}, {calib['pairs_cue']} pairs)")
     return 0
 
 

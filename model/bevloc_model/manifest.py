@@ -168,7 +168,9 @@ def build_manifest(variant: str, folder: Path, cfg: ModelConfig, feat_shape: tup
                               "refined world_from_vehicle = world_from_init * delta"},
         **({"sigma_output": {"name": "sigma", "shape": [1, 3], "dtype": "float32",
                              "meaning": "per-axis one-sigma of delta (m, m, rad), from the matching posterior, "
-                                        "calibrated on held-out towns; the runtime publishes it as the covariance"}}
+                                        "calibrated on held-out towns separately for maps with and without a "
+                                        "longitudinal cue in range (read by the head from its map input); the "
+                                        "runtime publishes it as the covariance"}}
            if cfg.pose_head == "matching" else {}),
         "head_split": head_split(folder / "head.onnx"),
         "rig": {"name": meta.get("rig", {}).get("name"), "sha256": meta.get("rig", {}).get("sha256"),

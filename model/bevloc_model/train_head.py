@@ -49,7 +49,7 @@ from .config import (ConfigError, LossConfig, ModelConfig, apply_overrides, mode
                      to_dict)
 from .loss import pose_loss
 from .network import BevLocator, build_model
-from .network.matching import Grid, matching_loss
+from .network.matching import Grid, map_cue, matching_loss
 from .shard_reader import STORED, DatasetReader, se2_inverse
 
 AXES = ("x", "y", "yaw")
@@ -224,7 +224,8 @@ def run_head(model: BevLocator, b: dict[str, torch.Tensor]) -> tuple[torch.Tenso
 @torch.no_grad()
 def predict(model: BevLocator, loader: DataLoader, limit: int | None = None) -> dict[str, np.ndarray]:
     model.eval()
-    outs: dict[str, list[np.ndarray]] = {"delta": [], "sigma": [], "target": [], "has_cue": [], "var": []}
+    outs: dict[str, list[np.ndarray]] = {"delta": [], "sigma": [], "target": [], "has_cue": [], "var": [],
+                                         "map_cue": []}
     seen = 0
     m = model.head.matching
     dev = next(model.parameters()).device
@@ -236,6 +237,7 @@ def predict(model: BevLocator, loader: DataLoader, limit: int | None = None) -> 
             mean = p @ m.coords
             outs["var"].append((p @ (m.coords**2) - mean**2).clamp(min=0).cpu().numpy())
             outs["sigma"].append(sigma.cpu().numpy())
+            outs["map_cue"].append(map_cue(b["map"], b["vector_mask"], b["element_mask"]).cpu().numpy())
         outs["delta"].append(delta.cpu().numpy())
         outs["target"].append(b["target"].cpu().numpy())
         outs["has_cue"].append(b["has_cue"].cpu().numpy())
@@ -265,10 +267,8 @@ def summarize(pred: dict[str, np.ndarray]) -> dict[str, Any]:
     return out
 
 
-def fit_sigma_scale(pred: dict[str, np.ndarray], floor: tuple[float, float, float]) -> np.ndarray:
+def _fit_axis_scales(err: np.ndarray, var: np.ndarray, floor: tuple[float, float, float]) -> np.ndarray:
     """Per-axis scale s with 68.3 % of |error| within sqrt(s^2 var + floor^2)."""
-    err = np.abs(pred["delta"] - pred["target"])
-    var = pred["var"]
     scales = []
     for j in range(3):
         lo, hi = 1e-3, 100.0
@@ -280,17 +280,42 @@ def fit_sigma_scale(pred: dict[str, np.ndarray], floor: tuple[float, float, floa
     return np.asarray(scales, np.float32)
 
 
-def coverage(pred: dict[str, np.ndarray]) -> list[float]:
+def fit_sigma_scale(pred: dict[str, np.ndarray], floor: tuple[float, float, float]) -> np.ndarray:
+    """The head's ``sigma_scale`` [2, 3]: per axis, the scale that puts 68.3 % of the errors
+    within one sigma, fitted separately on the pairs whose map has no longitudinal cue (row 0)
+    and on those with one (row 1, ``map_cue``). A group with fewer than
+    ``MIN_CALIBRATION_PAIRS`` pairs (or predictions without ``map_cue``) takes the scale of all
+    pairs: a coverage quantile from a handful of pairs is noise."""
     err = np.abs(pred["delta"] - pred["target"])
-    return [float((err[:, j] <= pred["sigma"][:, j]).mean()) for j in range(3)]
+    var = pred["var"]
+    every = _fit_axis_scales(err, var, floor)
+    cue = pred["map_cue"].reshape(-1) > 0.5 if "map_cue" in pred else None
+    rows = []
+    for group in (False, True):
+        sel = None if cue is None else cue == group
+        if sel is None or int(sel.sum()) < MIN_CALIBRATION_PAIRS:
+            rows.append(every)
+        else:
+            rows.append(_fit_axis_scales(err[sel], var[sel], floor))
+    return np.stack(rows)
 
 
+def coverage(pred: dict[str, np.ndarray], select: np.ndarray | None = None) -> list[float]:
+    """Per axis, the share of |error| within sigma (of the pairs in ``select``, default all)."""
+    err = np.abs(pred["delta"] - pred["target"]) <= pred["sigma"]
+    if select is not None:
+        err = err[select]
+    return [float(err[:, j].mean()) if len(err) else float("nan") for j in range(3)]
+
+
+MIN_CALIBRATION_PAIRS = 50
 SIGMA_FLOOR = (0.02, 0.02, math.radians(0.05))  # m, m, rad: below what the grid resolves
 
 
 def calibrate_sigma(model: BevLocator, val_loader: DataLoader) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Fits the matching head's per-axis sigma scale on held-out pairs (68.3 % of errors
-    within one sigma) and stores it in the head; returns the record for the checkpoint and
+    within one sigma, with and without a longitudinal cue in the map: :func:`fit_sigma_scale`)
+    and stores it in the head; returns the record for the checkpoint and
     the calibrated head's predictions on those pairs (its coverage pass, reusable: the
     poses do not depend on the scale)."""
     m = model.head.matching
@@ -302,8 +327,11 @@ def calibrate_sigma(model: BevLocator, val_loader: DataLoader) -> tuple[dict[str
     pred = predict(model, val_loader)
     m.sigma_scale.copy_(torch.from_numpy(fit_sigma_scale(pred, SIGMA_FLOOR)).to(dev))
     calibrated = predict(model, val_loader)
-    record = {"scale": m.sigma_scale.tolist(), "floor": list(SIGMA_FLOOR), "coverage_val": coverage(calibrated),
-              "pairs": int(len(pred["delta"]))}
+    cue = calibrated["map_cue"].reshape(-1) > 0.5
+    record = {"scale": m.sigma_scale.tolist(), "scale_rows": ["no longitudinal cue in the map", "cue in the map"],
+              "floor": list(SIGMA_FLOOR), "coverage_val": coverage(calibrated),
+              "coverage_val_no_cue": coverage(calibrated, ~cue), "coverage_val_cue": coverage(calibrated, cue),
+              "pairs": int(len(pred["delta"])), "pairs_cue": int(cue.sum())}
     return record, calibrated
 
 

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from bevloc_model.config import ModelConfig, load_model_config
-from bevloc_model.network.matching import Grid, MapSplat, MatchingHead, soft_target, unfold_index
+from bevloc_model.network.matching import Grid, MapSplat, MatchingHead, map_cue, soft_target, unfold_index
 
 from conftest import CONFIGS
 
@@ -116,12 +116,12 @@ def test_readout_interpolates_and_flat_posterior_has_large_sigma() -> None:
     g = head.grid
     tgt = torch.tensor([[0.25, 0.1, math.radians(0.3)]])
     logits = torch.log(soft_target(g, tgt) + 1e-12)
-    out = head.readout(logits)
+    out = head.readout(logits, torch.ones(1))
     assert torch.allclose(out.delta, tgt, atol=1e-4)
     # Flat along x only: sigma_x near the uniform's 2 m / sqrt(3) spread, y and yaw small.
     flat = torch.log(soft_target(g, torch.tensor([[0.0, 0.1, 0.0]])) + 1e-12).reshape(g.yaw_steps, -1, 2 * g.shift_cols + 1)
     flat = torch.logsumexp(flat, dim=1, keepdim=True).expand_as(flat).reshape(1, -1)
-    s = head.readout(flat).sigma[0]
+    s = head.readout(flat, torch.ones(1)).sigma[0]
     assert float(s[0]) > 1.0 and float(s[1]) < 0.3 and float(s[2]) < math.radians(0.3)
 
 
@@ -133,7 +133,7 @@ def test_readout_blends_the_peak_window_with_the_full_mean_by_its_mass() -> None
     g = head.grid
     near, far = torch.tensor([[0.0, 0.5, 0.0]]), torch.tensor([[2.0, 0.5, 0.0]])
     p = 0.7 * soft_target(g, near) + 0.3 * soft_target(g, far)
-    out = head.readout(torch.log(p + 1e-12))
+    out = head.readout(torch.log(p + 1e-12), torch.ones(1))
     assert torch.allclose(out.window_mean, near, atol=1e-4)
     full = 0.7 * near + 0.3 * far
     assert torch.allclose(out.delta, 0.7 * near + 0.3 * full, atol=1e-4)
@@ -169,3 +169,59 @@ def test_training_and_export_forms_agree() -> None:
     scale = float(export.logits.abs().max())
     assert float((train.logits - export.logits).abs().max()) <= 1e-4 * max(scale, 1.0)
     assert torch.allclose(train.delta, export.delta, atol=1e-4)
+
+
+def test_map_cue_reads_the_encoders_has_cue_off_the_rust_tensors() -> None:
+    """The head's in-graph cue flag against ``LocalMap::has_longitudinal_cue`` on the tensors
+    bevloc-map wrote (its golden cases, both maps, both kinds of frame)."""
+    from test_map_encode import expected_tensor, golden_cases
+
+    cases = golden_cases()
+    maps, vmasks, emasks, want = [], [], [], []
+    for case in cases:
+        data, vmask = expected_tensor(case)
+        maps.append(data)
+        vmasks.append(vmask)
+        emasks.append(case["element_mask"].astype(np.float32))
+        want.append(bool(case["has_cue"]))
+    got = map_cue(torch.from_numpy(np.stack(maps)), torch.from_numpy(np.stack(vmasks)),
+                  torch.from_numpy(np.stack(emasks)))
+    assert [bool(v > 0.5) for v in got] == want
+    assert set(got.tolist()) <= {0.0, 1.0}
+    # Every golden frame has a cue; the same maps without their cue elements and with their run
+    # ends marked as cuts (encoded by the Python mirror of bevloc-map) have none, and one real
+    # end of a divider brings the cue back.
+    import bevloc_model.map_encode as me
+
+    for case in cases[:4]:
+        el, runs = case["elements"], case["runs"].copy()
+        keep = el[:, 1] < 2
+        runs[:, 2:4] = 0
+        kept_runs = np.concatenate([np.arange(e[4], e[4] + e[5]) for e in el[keep]]) if keep.any() else []
+        for real_end in (False, True):
+            r = runs.copy()
+            if real_end and len(kept_runs):
+                r[kept_runs[0], 3] = 1
+            local = me.LocalMapArrays(el[keep], r, case["points"])
+            enc = me.encode(me.reframe_cs(local, tuple(case["init"]))[0])
+            cue = map_cue(torch.from_numpy(enc.data[None]), torch.from_numpy(enc.vector_mask[None]),
+                          torch.from_numpy(enc.element_mask[None]))
+            assert bool(cue[0] > 0.5) == enc.has_cue
+            if not real_end:
+                assert not enc.has_cue
+
+
+def test_sigma_scale_rows_follow_the_map_cue_and_old_checkpoints_load() -> None:
+    cfg = _cfg()
+    head = MatchingHead(cfg, 32).eval()
+    g = head.grid
+    logits = torch.log(soft_target(g, torch.tensor([[0.3, 0.1, 0.0]] * 2)) + 1e-12) * 0.2  # a wide posterior
+    head.sigma_scale.copy_(torch.tensor([[4.0, 2.0, 1.0], [1.0, 1.0, 1.0]]))
+    out = head.readout(logits, torch.tensor([0.0, 1.0]))
+    assert torch.allclose(out.sigma[0] / out.sigma[1], torch.tensor([4.0, 2.0, 1.0]), rtol=1e-4)
+    # A checkpoint from before the per-cue rows: its one scale [3] applies to both rows.
+    sd = head.state_dict()
+    sd["sigma_scale"] = torch.tensor([1.5, 2.5, 3.5])
+    fresh = MatchingHead(cfg, 32)
+    fresh.load_state_dict(sd)
+    assert torch.equal(fresh.sigma_scale, torch.tensor([[1.5, 2.5, 3.5]] * 2))

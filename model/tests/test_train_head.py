@@ -12,7 +12,7 @@ import torch
 
 from bevloc_model.checkpoint import load_checkpoint, save_atomic
 from bevloc_model.config import to_dict
-from bevloc_model.train_head import fit_sigma_scale, main
+from bevloc_model.train_head import MIN_CALIBRATION_PAIRS, fit_sigma_scale, main
 from synth_shards import make_dataset
 
 BUNDLE = Path(__file__).resolve().parents[1] / "artifacts" / "edge" / "f32"
@@ -54,7 +54,8 @@ def test_trains_checkpoints_calibrates_and_resumes(tmp_path: Path) -> None:
     assert best["model"]["head.matching.map_net.0.weight"].dtype == torch.float16
     assert (out / "best.pt").stat().st_size < 15e6
     cal = best["sigma_calibration"]
-    assert len(cal["scale"]) == 3 and all(s > 0 for s in cal["scale"])
+    assert np.asarray(cal["scale"]).shape == (2, 3) and np.all(np.asarray(cal["scale"]) > 0)
+    assert best["model"]["head.matching.sigma_scale"].shape == (2, 3)
     last = load_checkpoint(out / "last.pt")
     assert last["train_state"]["samples"] == 4
     assert main(["--resume", str(out / "last.pt"), "--budget-min", "100", "--max-samples", "8", *common]) == 0
@@ -94,13 +95,26 @@ def test_trains_checkpoints_calibrates_and_resumes(tmp_path: Path) -> None:
     assert rc["val"]["n"] == 4
 
 
-def test_sigma_scale_gives_one_sigma_coverage() -> None:
+def test_sigma_scale_gives_one_sigma_coverage_with_and_without_a_cue() -> None:
+    """Pairs without a cue whose true sigma is 3 x the posterior's, pairs with one at 1.5 x:
+    each row of the fitted scale recovers its group's factor (one scale for all could not)."""
     g = np.random.default_rng(0)
-    var = g.uniform(0.01, 1.0, (4000, 3))
-    err = np.abs(g.normal(size=(4000, 3)) * np.sqrt(var) * 2.0)  # true sigma = 2 x the posterior's
-    pred = {"delta": err, "target": np.zeros_like(err), "var": var}
+    n = 6000
+    var = g.uniform(0.01, 1.0, (n, 3))
+    cue = (np.arange(n) % 3 != 0).astype(np.float32)  # two thirds with a cue
+    factor = np.where(cue[:, None] > 0, 1.5, 3.0)
+    err = np.abs(g.normal(size=(n, 3)) * np.sqrt(var) * factor)
+    pred = {"delta": err, "target": np.zeros_like(err), "var": var, "map_cue": cue}
     s = fit_sigma_scale(pred, (0.0, 0.0, 0.0))
-    assert np.allclose(s, 2.0, rtol=0.08), s
+    assert s.shape == (2, 3)
+    assert np.allclose(s[0], 3.0, rtol=0.08) and np.allclose(s[1], 1.5, rtol=0.08), s
+    # Too few pairs in a group, or no cue record: that row takes the scale of all pairs.
+    few = {k: v[: MIN_CALIBRATION_PAIRS + 5] for k, v in pred.items()}  # 3 without a cue
+    few["map_cue"] = np.ones(len(few["delta"]), np.float32)
+    few["map_cue"][:3] = 0.0
+    f = fit_sigma_scale(few, (0.0, 0.0, 0.0))
+    assert np.array_equal(f[0], fit_sigma_scale({k: v for k, v in few.items() if k != "map_cue"}, (0.0,) * 3)[0])
+    assert not np.array_equal(f[0], f[1])
 
 
 @pytest.mark.skipif(not (BUNDLE / "manifest.json").exists(), reason="no shipped f32 bundle")

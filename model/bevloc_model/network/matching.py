@@ -26,7 +26,11 @@ rotations, FFT for the correlation); ``model/tests/test_matching.py`` checks the
   modes), blended with the full posterior mean by the mass outside the window; sigma is the
   full posterior's standard deviation per axis, times a per-axis scale
   fitted on held-out towns (``sigma_scale``, ``sigma_floor``), so a frame whose posterior is
-  flat along the road reports that it does not know.
+  flat along the road reports that it does not know. The scale has one row for frames whose
+  map holds no longitudinal cue in range and one for those that do (:func:`map_cue`, read
+  from the map tensor in the graph): without a cue the posterior is overconfident along the
+  road (on held-out towns 45 % of longitudinal errors within the one-scale sigma, against
+  72 % with a cue), and the map, which the runtime has, says which case a frame is.
 
 Conventions: BEV row ``r`` is x = ``x_max - (r + 0.5) * cell`` (row 0 ahead), column ``c`` is
 y = ``y_max - (c + 0.5) * cell`` (column 0 left). The target (x, y, yaw) is the true pose in
@@ -157,6 +161,21 @@ class MapSplat(nn.Module):
         return torch.cat([lines, ends], 1)
 
 
+def map_cue(m: torch.Tensor, vector_mask: torch.Tensor, element_mask: torch.Tensor) -> torch.Tensor:
+    """map [B, E, V, 8] -> [B] 1.0 where the map tensor holds a longitudinal cue, else 0.0:
+    a written vector of a stop line, crossing or pole, or a real run end (dash end, stop-line
+    end); ``LocalMap::has_longitudinal_cue`` as the tensor encodes it (the encoder writes
+    cue elements first, so only a map beyond the tensor's capacity can differ). Static-shape
+    ops only (Mul, Clip, ReduceMax): the exported head computes it from its own input."""
+    bsz = m.shape[0]
+    v = m.reshape(bsz, -1, m.shape[-1])
+    mask = (vector_mask * element_mask.unsqueeze(-1)).reshape(bsz, -1)
+    # Class codes are k / 4 (k = 0..4); 2, 3, 4 are stop line, crossing, pole.
+    by_class = torch.clamp((v[..., 5] * CLASS_SCALE - 1.5) * 2.0, 0.0, 1.0)
+    any_cue = torch.clamp(by_class + v[..., 6] + v[..., 7], 0.0, 1.0) * mask
+    return torch.amax(any_cue, dim=1)
+
+
 def rotation_taps(cfg: ModelConfig) -> tuple[torch.Tensor, torch.Tensor]:
     """Bilinear taps of ``F_psi(p) = F(R(-psi) p)`` on the BEV grid for every yaw hypothesis:
     index i32 [K, 4, N] (int32: the exported Gather constants are half the size of int64's)
@@ -241,6 +260,7 @@ class MatchingOutput(NamedTuple):
     sigma: torch.Tensor  # [B, 3] m, m, rad: calibrated posterior standard deviation
     logits: torch.Tensor  # [B, hypotheses]
     window_mean: torch.Tensor  # [B, 3] the posterior mean around the peak (the loss's L1)
+    cue: torch.Tensor  # [B] 1.0 where the map holds a longitudinal cue (:func:`map_cue`)
 
 
 class MatchingHead(nn.Module):
@@ -275,9 +295,19 @@ class MatchingHead(nn.Module):
         # Score scale: correlations sum over N cells and D channels.
         self.log_temperature = nn.Parameter(torch.tensor(0.0))
         self.norm = 1.0 / math.sqrt(self.n * mc.feat_dim)
-        # Calibration (fitted on held-out towns after training; persistent, exported as constants).
-        self.register_buffer("sigma_scale", torch.ones(3))
+        # Calibration (fitted on held-out towns after training; persistent, exported as constants):
+        # sigma_scale row 0 for frames without a longitudinal cue in the map, row 1 with one.
+        self.register_buffer("sigma_scale", torch.ones(2, 3))
         self.register_buffer("sigma_floor", torch.zeros(3))
+
+    def _load_from_state_dict(self, state_dict: dict[str, torch.Tensor], prefix: str, *args: object,
+                              **kwargs: object) -> None:
+        # A checkpoint from before the per-cue rows holds one scale [3]: it applies to both.
+        key = prefix + "sigma_scale"
+        old = state_dict.get(key)
+        if old is not None and old.dim() == 1:
+            state_dict[key] = old.unsqueeze(0).expand(2, -1).clone()
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)  # type: ignore[arg-type]
 
     def map_features(self, m: torch.Tensor, vector_mask: torch.Tensor, element_mask: torch.Tensor) -> torch.Tensor:
         """The map branch: [B, D, rows_ext * cols_ext] (export form) or [B, D, rows_ext,
@@ -327,7 +357,8 @@ class MatchingHead(nn.Module):
         c = corr[:, :, : 2 * g.shift_rows + 1, : 2 * g.shift_cols + 1].flip(-2, -1)
         return c.reshape(bsz, -1) * (torch.exp(self.log_temperature) * self.norm)
 
-    def readout(self, logits: torch.Tensor) -> MatchingOutput:
+    def readout(self, logits: torch.Tensor, cue: torch.Tensor) -> MatchingOutput:
+        """logits [B, hypotheses], cue [B] (:func:`map_cue`) -> pose, sigma."""
         p = torch.softmax(logits.float(), dim=1)
         mean = p @ self.coords
         var = torch.clamp(p @ (self.coords * self.coords) - mean * mean, min=0.0)
@@ -343,12 +374,15 @@ class MatchingHead(nn.Module):
         # arbitrary peak. Better on every axis than either alone on the held-out towns
         # (model/scripts/readout_study.py, model/doc/experiments.md, "Heads").
         delta = mass * window_mean + (1.0 - mass) * mean
-        sigma = torch.sqrt(var * self.sigma_scale**2 + self.sigma_floor**2)
-        return MatchingOutput(delta, sigma, logits, window_mean)
+        c = cue.to(p.dtype).unsqueeze(1)
+        scale = self.sigma_scale[0] + c * (self.sigma_scale[1] - self.sigma_scale[0])  # [B, 3]
+        sigma = torch.sqrt(var * scale**2 + self.sigma_floor**2)
+        return MatchingOutput(delta, sigma, logits, window_mean, cue)
 
     def forward(self, bev: torch.Tensor, m: torch.Tensor, element_mask: torch.Tensor,
                 vector_mask: torch.Tensor) -> MatchingOutput:
-        return self.readout(self.scores(self.bev_features(bev), self.map_features(m, vector_mask, element_mask)))
+        logits = self.scores(self.bev_features(bev), self.map_features(m, vector_mask, element_mask))
+        return self.readout(logits, map_cue(m, vector_mask, element_mask))
 
 
 def soft_target(grid: Grid, target: torch.Tensor) -> torch.Tensor:
