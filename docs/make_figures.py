@@ -10,6 +10,8 @@ with the CPU it ran on:
 - docs/figures/demo.json: `bevloc-host demo`'s out/demo/summary.json;
 - docs/figures/ort-ratio-<variant>.json: `benches/ort_ratio.py --json`;
 - docs/figures/scaling.json: `benches/scaling_table.py` (the scaling bench's medians);
+- docs/figures/aarch64-insns.json: `board/cross/aarch64-insn-count.sh --json` (guest
+  instructions per step of the aarch64 ECU build under qemu, f32 against int8);
 - model/artifacts/edge/<variant>/manifest.json: the shipped model's onnxruntime evaluation on
   Tokyo (written by ship.sh), MACs and files;
 - benches/step_ir_baseline.json: the instruction gate's baseline;
@@ -179,6 +181,27 @@ def scaling_section() -> list[str]:
     return out
 
 
+def aarch64_section() -> list[str]:
+    out = ["## int8 against f32 on the ECU's instruction set (aarch64 under qemu)", ""]
+    path = RECORDS / "aarch64-insns.json"
+    if not path.exists():
+        return out + ["No record yet: `bash board/cross/aarch64-insn-count.sh --json docs/figures/aarch64-insns.json` "
+                      "writes one."]
+    r = load(path)
+    out.append(source_line(r["command"], r["host"], f"Guest: {r['guest']}; {r['steps']} steps after the first, "
+                           "every frame localized (`status` ok). An instruction count is not a time: a NEON "
+                           "multiply-accumulate counts as one instruction like a move, and memory traffic is "
+                           "not counted; between two bundles on the same core it says which does more work.",
+                           r.get("note")))
+    out += ["", "| variant | guest instructions per step | against f32 | start, model load and check |", "|---|---|---|---|"]
+    variants = need(r, "variants", path)
+    f32 = need(variants, "f32", path)["insns_per_step"]
+    for name, v in variants.items():
+        out.append(f"| {name} | {v['insns_per_step'] / 1e6:,.1f} M | {v['insns_per_step'] / f32:.2f}x | "
+                   f"{v['insns_start'] / 1e6:,.1f} M |")
+    return out
+
+
 def measured_section() -> list[str]:
     path = RECORDS / "measured.json"
     r = load(path)
@@ -198,7 +221,7 @@ def page() -> str:
              "command with `--json` into `docs/figures/` (the demo: copy `out/demo/summary.json` to "
              "`docs/figures/demo.json`) and rerun the script.", ""]
     for section in (eval_section, model_section, demo_section, ratio_section, scaling_section,
-                    measured_section):
+                    aarch64_section, measured_section):
         parts += section() + [""]
     return "\n".join(parts).rstrip() + "\n"
 
