@@ -77,6 +77,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"sigma scale without a cue {r3(calib['scale'][0])}, with one {r3(calib['scale'][1])} -> coverage on val "
           f"{r3(calib['coverage_val'])} (no cue {r3(calib['coverage_val_no_cue'])}, {calib['pairs'] - calib['pairs_cue']} "
           f"pairs; cue {r3(calib['coverage_val_cue'])}, {calib['pairs_cue']} pairs)")
+    one = calib["one_scale"]
+    print(f"one scale for all {r3(one['scale'])} would cover: no cue {r3(one['coverage_val_no_cue'])}, "
+          f"cue {r3(one['coverage_val_cue'])}")
     return 0
 
 

@@ -328,9 +328,15 @@ def calibrate_sigma(model: BevLocator, val_loader: DataLoader) -> tuple[dict[str
     m.sigma_scale.copy_(torch.from_numpy(fit_sigma_scale(pred, SIGMA_FLOOR)).to(dev))
     calibrated = predict(model, val_loader)
     cue = calibrated["map_cue"].reshape(-1) > 0.5
+    # The same pairs under one scale for all (the calibration before the per-cue rows), for
+    # the record: what the rows change on the towns.
+    one = _fit_axis_scales(np.abs(pred["delta"] - pred["target"]), pred["var"], SIGMA_FLOOR)
+    one_sigma = {**pred, "sigma": np.sqrt(one**2 * pred["var"] + np.asarray(SIGMA_FLOOR) ** 2)}
     record = {"scale": m.sigma_scale.tolist(), "scale_rows": ["no longitudinal cue in the map", "cue in the map"],
               "floor": list(SIGMA_FLOOR), "coverage_val": coverage(calibrated),
               "coverage_val_no_cue": coverage(calibrated, ~cue), "coverage_val_cue": coverage(calibrated, cue),
+              "one_scale": {"scale": one.tolist(), "coverage_val_no_cue": coverage(one_sigma, ~cue),
+                            "coverage_val_cue": coverage(one_sigma, cue)},
               "pairs": int(len(pred["delta"])), "pairs_cue": int(cue.sum())}
     return record, calibrated
 

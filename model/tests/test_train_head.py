@@ -56,6 +56,7 @@ def test_trains_checkpoints_calibrates_and_resumes(tmp_path: Path) -> None:
     cal = best["sigma_calibration"]
     assert np.asarray(cal["scale"]).shape == (2, 3) and np.all(np.asarray(cal["scale"]) > 0)
     assert best["model"]["head.matching.sigma_scale"].shape == (2, 3)
+    assert len(cal["one_scale"]["scale"]) == 3 and cal["pairs"] == 4
     last = load_checkpoint(out / "last.pt")
     assert last["train_state"]["samples"] == 4
     assert main(["--resume", str(out / "last.pt"), "--budget-min", "100", "--max-samples", "8", *common]) == 0
