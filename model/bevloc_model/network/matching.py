@@ -29,8 +29,8 @@ rotations, FFT for the correlation); ``model/tests/test_matching.py`` checks the
   flat along the road reports that it does not know. The scale has one row for frames whose
   map holds no longitudinal cue in range and one for those that do (:func:`map_cue`, read
   from the map tensor in the graph): without a cue the posterior is overconfident along the
-  road (on held-out towns 45 % of longitudinal errors within the one-scale sigma, against
-  72 % with a cue), and the map, which the runtime has, says which case a frame is.
+  road under one scale for all (model/doc/experiments.md, "The sigma with and without a cue
+  in the map"), and the map, which the runtime has, says which case a frame is.
 
 Conventions: BEV row ``r`` is x = ``x_max - (r + 0.5) * cell`` (row 0 ahead), column ``c`` is
 y = ``y_max - (c + 0.5) * cell`` (column 0 left). The target (x, y, yaw) is the true pose in
