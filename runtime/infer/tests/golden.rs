@@ -24,6 +24,19 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
 /// The largest quantization step of the tensors an int8 graph dequantizes (its
 /// DequantizeLinear scales): one LSB of its coarsest int8 activation.
 fn largest_dequantize_scale(graph_file: &Path) -> f32 {
+    dequantize_scales(graph_file)
+        .into_iter()
+        .fold(0.0, f32::max)
+}
+
+/// The quantization step of an int8 graph's output: the scale of its last DequantizeLinear
+/// (ONNX nodes are in topological order; the trunk's is its output convolution's), 0 if none.
+fn output_dequantize_scale(graph_file: &Path) -> f32 {
+    dequantize_scales(graph_file).last().copied().unwrap_or(0.0)
+}
+
+/// The scalar scales of a graph's DequantizeLinear nodes, in node order.
+fn dequantize_scales(graph_file: &Path) -> Vec<f32> {
     let bytes = std::fs::read(graph_file).unwrap();
     let model = pb::ModelProto::decode(bytes.as_slice()).unwrap();
     let g = model.graph.unwrap();
@@ -38,7 +51,7 @@ fn largest_dequantize_scale(graph_file: &Path) -> f32 {
         .iter()
         .filter(|n| n.op_type == "DequantizeLinear")
         .filter_map(|n| scalar(n.input.get(1)?))
-        .fold(0.0, f32::max)
+        .collect()
 }
 
 /// Runs one bundle on its golden sample; returns (max feature diff, max BEV diff, max delta
@@ -100,24 +113,30 @@ fn f32_bundle_matches_onnxruntime_within_1e_4() {
     assert!(delta <= 1e-4, "delta diff {delta}");
 }
 
-/// int8: the trunk's features agree within 1e-4 (the IPM bundle: exactly, its weights being
-/// 7-bit so that onnxruntime's AVX2 kernels do not saturate), but tract's and onnxruntime's integer
-/// kernels requantize with different rounding: the BEV grid (the view graph's int8 outputs,
-/// fused) may differ by one LSB of the view graph's coarsest output (0.066 against an LSB of
-/// 0.111 on the matching bundle's golden sample), and such differences in the head move the
-/// pose offset by 8e-5 there (5.3e-3 on the regression bundle before it; measured with this
-/// test). The delta bound is 1e-2: far below the model's error (0.2 m), far above rounding.
-/// Before `model/bevloc_model/quantize.py` kept the attention MatMuls in float, tract's fused
-/// quantized softmax made it 0.38.
+/// int8: tract's and onnxruntime's integer kernels requantize with different rounding, so a
+/// value on a rounding tie lands one LSB apart (the weights are 7-bit so that onnxruntime's
+/// AVX2 kernels do not saturate: beyond ties the two agree). The trunk's features may differ by
+/// one LSB of its output's quantization (the bundle of the 0.252 checkpoint: 0.0906 = one LSB
+/// on its golden sample; the one before it agreed exactly), the BEV grid by one LSB of the view
+/// graph's coarsest output where it has int8 ops (0.066 against an LSB of 0.111 on the
+/// Linear-view bundle) and otherwise by the features' bound (an IPM view only stacks them).
+/// Such differences in the head move the pose offset by 4e-4 on the current bundle (8e-5 and
+/// 5.3e-3 on earlier ones; measured with this test). The delta bound is 1e-2: far below the
+/// model's error (0.2 m), far above rounding. Before `model/bevloc_model/quantize.py` kept the
+/// attention MatMuls in float, tract's fused quantized softmax made it 0.38.
 #[test]
 fn int8_bundle_matches_onnxruntime_within_rounding() {
     let (feat, bev, delta, _) = replay("int8-qop", 1);
-    let lsb = largest_dequantize_scale(&bundle_dir("int8-qop").join("view.onnx"));
-    let all = format!("feature diff {feat}, BEV diff {bev} (view LSB {lsb}), delta diff {delta}");
-    assert!(feat <= 1e-4, "{all}");
-    // An IPM bundle's view graph only stacks the feature maps (no int8 op, no dequantize):
-    // its fused BEV is held to the features' bound.
-    let bev_bound = if lsb > 0.0 { lsb } else { 1e-4 };
+    let dir = bundle_dir("int8-qop");
+    let lsb = largest_dequantize_scale(&dir.join("view.onnx"));
+    let feat_lsb = output_dequantize_scale(&dir.join("trunk.onnx"));
+    let all = format!(
+        "feature diff {feat} (trunk output LSB {feat_lsb}), BEV diff {bev} (view LSB {lsb}), delta diff {delta}"
+    );
+    // One LSB, with f32 slack for the dequantized values' own rounding.
+    let feat_bound = feat_lsb * 1.0001 + 1e-4;
+    assert!(feat <= feat_bound, "{all}");
+    let bev_bound = if lsb > 0.0 { lsb } else { feat_bound };
     assert!(bev <= bev_bound, "{all}");
     assert!(delta <= 1e-2, "{all}");
 }
