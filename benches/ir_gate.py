@@ -59,8 +59,9 @@ def main() -> int:
         est = base["aarch64_estimate"]
         ms = ir * est["instruction_ratio"] / (est["ipc"] * est["ghz"] * 1e9) * 1e3
         print(
-            f"  aarch64 ESTIMATE (not measured): {ms:.0f} ms per step on one core, assuming "
-            f"{est['instruction_ratio']}x the x86-64 instructions, IPC {est['ipc']}, {est['ghz']} GHz ({est['core']})"
+            f"  aarch64 ESTIMATE (a time not measured): {ms:.0f} ms per step on one core, from "
+            f"{est['instruction_ratio']}x the x86-64 instructions ({est.get('instruction_ratio_source', 'assumed')}), "
+            f"IPC {est['ipc']}, {est['ghz']} GHz ({est['core']})"
         )
     for name in base["ir"]:
         if name not in measured:
