@@ -32,6 +32,7 @@ pub fn edited_bundle(
         }
     }
     edit(graph);
+    let needed = tensors_the_outputs_need(graph);
     let head = model.encode_to_vec();
     std::fs::write(dir.path().join("head.onnx"), &head).unwrap();
     let text = std::fs::read_to_string(shipped().join("manifest.json")).unwrap();
@@ -48,6 +49,26 @@ pub fn edited_bundle(
     if with_sigma {
         outputs.push(serde_json::json!({"name": "sigma", "dtype": "float32", "shape": [1, 3]}));
     }
+    // The split's cut tensors that only fed the removed sigma (the per-cue sigma scale is
+    // computed on the map side) are gone from the edited graph: the split keeps the others.
+    for key in ["bev_outputs", "map_outputs", "decoder_inputs"] {
+        if let Some(names) = v["head_split"][key].as_array_mut() {
+            names.retain(|n| n.as_str().is_some_and(|n| needed.contains(n)));
+        }
+    }
     std::fs::write(dir.path().join("manifest.json"), v.to_string()).unwrap();
     dir
+}
+
+/// Every tensor some graph output depends on (walking the nodes back from the outputs).
+fn tensors_the_outputs_need(graph: &pb::GraphProto) -> std::collections::HashSet<String> {
+    let mut needed: std::collections::HashSet<String> =
+        graph.output.iter().map(|o| o.name.clone()).collect();
+    // ONNX nodes are in topological order: one backward pass reaches every producer.
+    for n in graph.node.iter().rev() {
+        if n.output.iter().any(|o| needed.contains(o)) {
+            needed.extend(n.input.iter().filter(|i| !i.is_empty()).cloned());
+        }
+    }
+    needed
 }
