@@ -205,6 +205,11 @@ class MatchingConfig:
     yaw_steps: int = 9
     splat_sigma_m: float = 0.3
     window: int = 1
+    # The exported head splats at most this many map vectors: a TopK over the vector masks
+    # gathers the written ones (encoder order: past the cap, cue elements first) out of the 4,096
+    # slots, where a typical map writes 300 and the busiest seen 660 (model/doc/experiments.md,
+    # "The packed splat"). A quarter of the dense splat's MACs; 0 splats every slot.
+    splat_vectors: int = 1024
 
 
 @dataclass(frozen=True)
@@ -527,6 +532,8 @@ def validate_model_config(cfg: ModelConfig, source: str) -> None:
             fail("matching.yaw_steps must be odd and >= 3 (a hypothesis at zero yaw)")
         if mc.feat_dim <= 0 or mc.splat_sigma_m <= 0 or mc.window < 0:
             fail("matching.feat_dim and splat_sigma_m must be positive, window >= 0")
+        if mc.splat_vectors < 0:
+            fail("matching.splat_vectors must be >= 0 (0: splat every slot)")
 
 
 def validate_train_config(cfg: TrainConfig, source: str) -> None:

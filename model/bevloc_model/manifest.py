@@ -110,12 +110,18 @@ def _module_argv() -> list[str]:
     return [name, *sys.argv[1:]]
 
 
-def map_tensor_layout() -> dict[str, Any]:
+def map_tensor_layout(cfg: ModelConfig) -> dict[str, Any]:
     """The head's map input as the runtime's encoder must write it: the shape per frame, the
-    attribute order and the mask inputs (checked by the runtime against bevloc-core at load)."""
-    return {"input": "map", "shape": [MAX_ELEMENTS, MAX_VECTORS, ATTRS], "attributes": list(ATTRIBUTES),
-            "element_mask": "element_mask", "vector_mask": "vector_mask",
-            "spec": "docs/formats/map-tensor.md"}
+    attribute order and the mask inputs (checked by the runtime against bevloc-core at load);
+    for a matching head that splats a fixed number of vectors, that number (a frame whose map
+    writes more is reported degraded by the runtime)."""
+    out: dict[str, Any] = {"input": "map", "shape": [MAX_ELEMENTS, MAX_VECTORS, ATTRS], "attributes": list(ATTRIBUTES),
+                           "element_mask": "element_mask", "vector_mask": "vector_mask",
+                           "spec": "docs/formats/map-tensor.md"}
+    cap = cfg.matching.splat_vectors
+    if cfg.pose_head == "matching" and 0 < cap < MAX_ELEMENTS * MAX_VECTORS:
+        out["splat_vectors"] = cap
+    return out
 
 
 def build_manifest(variant: str, folder: Path, cfg: ModelConfig, feat_shape: tuple[int, ...],
@@ -162,7 +168,7 @@ def build_manifest(variant: str, folder: Path, cfg: ModelConfig, feat_shape: tup
                  "warp_index": {"dtype": "int64", "shape": [1, inp.n_cams, 4, b.rows * b.cols]},
                  "warp_weight": {"dtype": "float32", "shape": [1, inp.n_cams, 4, b.rows * b.cols]},
                  "coverage": {"dtype": "float32", "shape": [1, b.rows * b.cols]}},
-        "map_tensor": map_tensor_layout(),
+        "map_tensor": map_tensor_layout(cfg),
         "output": {"name": "delta", "shape": [1, 3], "dtype": "float32",
                    "meaning": "init_from_true estimate (dx m, dy m, dyaw rad) in the initial vehicle frame; "
                               "refined world_from_vehicle = world_from_init * delta"},

@@ -171,6 +171,42 @@ def test_training_and_export_forms_agree() -> None:
     assert torch.allclose(train.delta, export.delta, atol=1e-4)
 
 
+def _with_splat_vectors(cfg: ModelConfig, n: int) -> ModelConfig:
+    return dataclasses.replace(cfg, matching=dataclasses.replace(cfg.matching, splat_vectors=n))
+
+
+def test_the_packed_splat_equals_the_dense_one() -> None:
+    """The exported splat of the first ``splat_vectors`` written vectors (TopK over the mask)
+    against the splat of all 4,096 slots, on a map whose vectors are spread over the slots
+    (an empty element between written ones, vectors past the first slot of an element)."""
+    cfg = _cfg()
+    assert 0 < cfg.matching.splat_vectors < cfg.map_elements * cfg.map_vectors
+    m, vm = _map_tensor(_scene(), cfg)
+    m, vm = torch.cat([m[:, :2], torch.zeros_like(m[:, :1]), m[:, 2:-1]], 1), torch.cat(
+        [vm[:, :2], torch.zeros_like(vm[:, :1]), vm[:, 2:-1]], 1)
+    em = (vm.sum(-1) > 0).float()
+    assert 0 < int(vm.sum()) < cfg.matching.splat_vectors
+    packed = MapSplat(cfg)(m, vm, em)
+    dense = MapSplat(_with_splat_vectors(cfg, 0))(m, vm, em)
+    assert float(dense.abs().max()) > 0.5
+    assert torch.allclose(packed, dense, atol=1e-5)
+
+
+def test_past_its_capacity_the_packed_splat_keeps_the_encoders_first_vectors() -> None:
+    """A map writing more vectors than the head splats: the first ones in slot order (the
+    encoder's, cue elements first) are splatted, the rest left out (distinct TopK keys: torch, onnxruntime and tract agree)."""
+    cfg = _cfg()
+    m, vm = _map_tensor(_scene(), cfg)
+    em = (vm.sum(-1) > 0).float()
+    written = int(vm.sum())
+    cap = written - 9
+    small = MapSplat(_with_splat_vectors(cfg, cap))(m, vm, em)
+    first = vm.reshape(-1).cumsum(0).reshape(vm.shape) <= cap
+    want = MapSplat(_with_splat_vectors(cfg, 0))(m, vm * first, em)
+    assert torch.allclose(small, want, atol=1e-5)
+    assert not torch.allclose(small, MapSplat(_with_splat_vectors(cfg, 0))(m, vm, em), atol=1e-3)
+
+
 def test_map_cue_reads_the_encoders_has_cue_off_the_rust_tensors() -> None:
     """The head's in-graph cue flag against ``LocalMap::has_longitudinal_cue`` on the tensors
     bevloc-map wrote (its golden cases, both maps, both kinds of frame)."""

@@ -206,6 +206,9 @@ pub struct Localizer {
     local: Box<LocalMap>,
     options: LocalizerOptions,
     variant: String,
+    /// The most map vectors the head reads (`map_tensor.splat_vectors`); a frame whose map
+    /// writes more is refined on the first ones and reported degraded.
+    splat_vectors: Option<u32>,
 }
 
 /// The warp grids of a bundle's manifest, as `bevloc-calib` takes them.
@@ -423,6 +426,7 @@ impl Localizer {
             local: LocalMap::new_boxed(),
             options,
             variant: m.variant.clone(),
+            splat_vectors: m.map_tensor.as_ref().and_then(|t| t.splat_vectors),
         })
     }
 
@@ -469,7 +473,7 @@ impl Localizer {
         // Map first: a NaN or off-map initial pose is refused before any inference.
         let t_map = Instant::now();
         self.map.query(initial, &self.range, &mut self.local)?;
-        {
+        let encoded = {
             let inputs = self.head.map_inputs_mut()?;
             // Sizes checked in new(): a mismatch here is a bug, not input.
             let view = MapTensorMut::from_flat(inputs.map, inputs.element_mask, inputs.vector_mask)
@@ -477,9 +481,21 @@ impl Localizer {
                     graph: "head",
                     reason: "the map inputs are not the encoder's layout".into(),
                 })?;
-            encode_into(&self.local, &self.range, view);
-        }
+            encode_into(&self.local, &self.range, view)
+        };
         let map_elements = self.local.len() as u32;
+        // The head splats the first `splat_vectors` written vectors (cue elements first): a
+        // denser map is refined on those, and the frame says it did not see the whole map.
+        let map_unread = self
+            .splat_vectors
+            .map_or(0, |cap| encoded.vectors_written.saturating_sub(cap));
+        if map_unread > 0 {
+            log::warn!(
+                "map: {} vectors in range, the model reads the first {}: frame degraded",
+                encoded.vectors_written,
+                encoded.vectors_written - map_unread
+            );
+        }
         let map_ms = t_map.elapsed().as_secs_f64() * 1e3;
         let p0 = pose2(initial);
         let mut latency = Latency {
@@ -547,7 +563,7 @@ impl Localizer {
         let delta = d.map(f64::from);
         let sigma = self.head.sigma().map(|s| s.map(f64::from));
         let refined = pose2(&refine(initial, delta));
-        let status = if missing.is_empty() && !set.unsynchronized {
+        let status = if missing.is_empty() && !set.unsynchronized && map_unread == 0 {
             Status::Ok
         } else {
             Status::Degraded

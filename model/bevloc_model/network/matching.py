@@ -111,6 +111,7 @@ class MapSplat(nn.Module):
         self.cy, self.hy = (b.y_max + b.y_min) / 2, (b.y_max - b.y_min) / 2
         sigma = cfg.matching.splat_sigma_m
         self.inv_two_var = 1.0 / (2.0 * sigma * sigma)
+        self.capacity = cfg.matching.splat_vectors
         # A line's points carry length / 2 each; this gain makes a straight line peak at ~1.
         self.line_gain = 1.0 / (2.0 * sigma * math.sqrt(2.0 * math.pi))
 
@@ -131,13 +132,27 @@ class MapSplat(nn.Module):
     def forward(self, m: torch.Tensor, vector_mask: torch.Tensor, element_mask: torch.Tensor,
                 compact: bool = False) -> torch.Tensor:
         """``compact`` (training): only the batch's real vectors are splatted (exact: an empty
-        slot has weight 0), a twentieth of the 4096 slots on a typical map."""
+        slot has weight 0), a twentieth of the 4096 slots on a typical map. Otherwise (the
+        exported form) the first ``capacity`` written vectors, found by a TopK over the mask
+        (static shapes; exact while a map writes at most ``capacity``, and past it the
+        encoder's order decides, cue elements first)."""
         bsz = m.shape[0]
         v = m.reshape(bsz, -1, m.shape[-1])
         mask = (vector_mask * element_mask.unsqueeze(-1)).reshape(bsz, -1)
+        keep = 0
         if compact:
             keep = max(int(mask.sum(1).max()), 1)
-            order = torch.argsort(mask, dim=1, descending=True, stable=True)[:, :keep]
+        elif 0 < self.capacity < mask.shape[1]:
+            keep = self.capacity
+        if keep:
+            if compact:
+                order = torch.argsort(mask, dim=1, descending=True, stable=True)[:, :keep]
+            else:
+                # Distinct keys, so torch, onnxruntime and tract pick the same vectors past the
+                # capacity: a written slot i scores 2 - i / N (lower slots first), an empty one 0.
+                n = mask.shape[1]
+                key = mask * (2.0 - torch.arange(n, dtype=mask.dtype, device=mask.device) / n)
+                order = torch.topk(key, keep, dim=1, sorted=False).indices
             v = torch.gather(v, 1, order.unsqueeze(-1).expand(-1, -1, v.shape[-1]))
             mask = torch.gather(mask, 1, order)
         sx, sy = v[..., 0] * self.hx + self.cx, v[..., 1] * self.hy + self.cy

@@ -182,6 +182,10 @@ pub struct MapTensorLayout {
     pub shape: Vec<usize>,
     /// The attributes of one vector, by index.
     pub attributes: Vec<String>,
+    /// The most written vectors the head reads (its splat gathers the first this many in
+    /// the encoder's order); `None`: every slot (bundles exported before the packed splat).
+    #[serde(default)]
+    pub splat_vectors: Option<u32>,
 }
 
 /// The manifest fields the runtime uses.
