@@ -300,6 +300,20 @@ def fit_sigma_scale(pred: dict[str, np.ndarray], floor: tuple[float, float, floa
     return np.stack(rows)
 
 
+def calibrated_sigma(var: np.ndarray, scale: np.ndarray, floor: tuple[float, float, float],
+                     map_cue: np.ndarray | None = None) -> np.ndarray:
+    """The sigma :meth:`MatchingHead.readout` gives for posterior variances ``var`` [n, 3]
+    under ``scale``: one row [3] for all pairs, or the head's [2, 3] picked per pair by
+    ``map_cue`` (row 1 where the map holds a cue). The poses do not depend on the scale, so a
+    calibration needs one pass of the network, not one per scale tried."""
+    s = np.asarray(scale, np.float64)
+    if s.ndim == 2:
+        if map_cue is None:
+            raise ValueError("a per-cue scale [2, 3] needs map_cue")
+        s = s[(np.asarray(map_cue).reshape(-1) > 0.5).astype(int)]
+    return np.sqrt(var * s**2 + np.asarray(floor, np.float64) ** 2)
+
+
 def coverage(pred: dict[str, np.ndarray], select: np.ndarray | None = None) -> list[float]:
     """Per axis, the share of |error| within sigma (of the pairs in ``select``, default all)."""
     err = np.abs(pred["delta"] - pred["target"]) <= pred["sigma"]
@@ -325,13 +339,15 @@ def calibrate_sigma(model: BevLocator, val_loader: DataLoader) -> tuple[dict[str
     m.sigma_floor.copy_(torch.tensor(SIGMA_FLOOR, device=dev))
     m.sigma_scale.fill_(1.0)
     pred = predict(model, val_loader)
-    m.sigma_scale.copy_(torch.from_numpy(fit_sigma_scale(pred, SIGMA_FLOOR)).to(dev))
-    calibrated = predict(model, val_loader)
-    cue = calibrated["map_cue"].reshape(-1) > 0.5
+    scale = fit_sigma_scale(pred, SIGMA_FLOOR)
+    m.sigma_scale.copy_(torch.from_numpy(scale).float().to(dev))
+    # The calibrated head's sigma on the same pairs, from the pass just made (closed form).
+    calibrated = {**pred, "sigma": calibrated_sigma(pred["var"], scale, SIGMA_FLOOR, pred["map_cue"])}
+    cue = pred["map_cue"].reshape(-1) > 0.5
     # The same pairs under one scale for all (the calibration before the per-cue rows), for
     # the record: what the rows change on the towns.
     one = _fit_axis_scales(np.abs(pred["delta"] - pred["target"]), pred["var"], SIGMA_FLOOR)
-    one_sigma = {**pred, "sigma": np.sqrt(one**2 * pred["var"] + np.asarray(SIGMA_FLOOR) ** 2)}
+    one_sigma = {**pred, "sigma": calibrated_sigma(pred["var"], one, SIGMA_FLOOR)}
     record = {"scale": m.sigma_scale.tolist(), "scale_rows": ["no longitudinal cue in the map", "cue in the map"],
               "floor": list(SIGMA_FLOOR), "coverage_val": coverage(calibrated),
               "coverage_val_no_cue": coverage(calibrated, ~cue), "coverage_val_cue": coverage(calibrated, cue),

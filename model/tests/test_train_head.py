@@ -12,7 +12,7 @@ import torch
 
 from bevloc_model.checkpoint import load_checkpoint, save_atomic
 from bevloc_model.config import to_dict
-from bevloc_model.train_head import MIN_CALIBRATION_PAIRS, fit_sigma_scale, main
+from bevloc_model.train_head import MIN_CALIBRATION_PAIRS, calibrated_sigma, fit_sigma_scale, main
 from synth_shards import make_dataset
 
 BUNDLE = Path(__file__).resolve().parents[1] / "artifacts" / "edge" / "f32"
@@ -217,3 +217,30 @@ def test_a_cache_from_another_trunk_is_refused(tmp_path: Path, capsys: pytest.Ca
     err = capsys.readouterr().err
     assert str(foreign) in err and "another trunk" in err and "bevloc_model.ipm_cache --init" in err
     assert main([*args, "--train-bev", str(own), "--val-bev", str(own)]) == 0
+
+
+def test_the_closed_form_sigma_is_the_heads() -> None:
+    """calibrate_sigma derives the calibrated head's sigma from the uncalibrated pass: the
+    closed form must be what MatchingHead.readout computes, per cue row, floor included."""
+    import dataclasses
+
+    from bevloc_model.config import load_model_config
+    from bevloc_model.network.matching import MatchingHead
+    from conftest import CONFIGS
+
+    cfg = dataclasses.replace(load_model_config(CONFIGS / "edge.toml"), pose_head="matching")
+    head = MatchingHead(cfg, 4).eval()
+    scale = np.array([[2.0, 0.7, 1.3], [0.5, 1.1, 0.9]], np.float32)
+    floor = (0.02, 0.03, 0.001)
+    head.sigma_scale.copy_(torch.from_numpy(scale))
+    head.sigma_floor.copy_(torch.tensor(floor))
+    logits = torch.randn(6, head.grid.hypotheses, generator=torch.Generator().manual_seed(1)) * 3
+    cue = torch.tensor([0.0, 1.0, 1.0, 0.0, 1.0, 0.0])
+    with torch.no_grad():
+        want = head.readout(logits, cue).sigma.numpy()
+        p = torch.softmax(logits, 1)
+        mean = p @ head.coords
+        var = (p @ head.coords**2 - mean**2).clamp(min=0).numpy()
+    got = calibrated_sigma(var, scale, floor, cue.numpy())
+    assert np.allclose(got, want, rtol=1e-4, atol=1e-6)
+    assert not np.allclose(calibrated_sigma(var, scale[0], floor), want, rtol=1e-3)
