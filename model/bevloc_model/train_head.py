@@ -116,6 +116,42 @@ class MapPairs(Dataset[dict[str, torch.Tensor]]):
         return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in out.items()}
 
 
+class JoinedPairs(Dataset[dict[str, torch.Tensor]]):
+    """Several end-to-end training sets as one: index ``i`` is sample ``i`` of the first set,
+    then of the next (``sample_index`` stays the set's own). Set ``p`` draws its deviations
+    from seed ``seed + 1000 p``, so equal indices of two sets do not share a deviation.
+    End to end only: a BEV cache may still be growing, which would move every later set's
+    indices."""
+
+    def __init__(self, parts: list[MapPairs]) -> None:
+        if not parts or any(p.cache is not None for p in parts):
+            raise ValueError("joined training sets need one or more end-to-end (image) sets")
+        self.parts = parts
+        self.starts = np.cumsum([0] + [p.count for p in parts])
+        self.count = int(self.starts[-1])
+
+    def cached(self) -> int:
+        return self.count
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __getitem__(self, item: tuple[int, int]) -> dict[str, torch.Tensor]:
+        i, key = int(item[0]), int(item[1])
+        if not 0 <= i < self.count:
+            raise IndexError(f"sample {i} of {self.count}")
+        part = int(np.searchsorted(self.starts, i, side="right")) - 1
+        return self.parts[part][(i - int(self.starts[part]), key)]
+
+
+def training_pairs(folders: list[str], bev: str | None, seed: int, limit: int | None,
+                   ipm: IpmSpec | None) -> MapPairs | JoinedPairs:
+    """One training set, or several joined (end to end; ``limit`` applies to each)."""
+    if len(folders) == 1:
+        return MapPairs(folders[0], bev, seed, limit, ipm)
+    return JoinedPairs([MapPairs(f, None, seed + 1000 * k, limit, ipm) for k, f in enumerate(folders)])
+
+
 class FreshPairs(torch.utils.data.Sampler[tuple[int, int]]):
     """Epoch e: a permutation of the samples cached so far (``count()``, read at the start of
     each epoch, so training can start while the cache is still being built), from (seed, e),
@@ -393,7 +429,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[],
                     help="model config override of a fresh head, e.g. matching.feat_dim=16 (not with --resume: "
                          "the checkpoint's config fixes its weights' shapes)")
-    ap.add_argument("--train", required=True)
+    ap.add_argument("--train", required=True, nargs="+",
+                    help="training set folder; several (end to end) train as one set, e.g. the towns of "
+                         "two seeds, so a resumed run adds data instead of replacing it")
     ap.add_argument("--train-bev", help="the training set's BEV cache (not with --end-to-end)")
     ap.add_argument("--val", required=True)
     ap.add_argument("--val-bev", help="the validation set's BEV cache (not with --end-to-end)")
@@ -422,6 +460,9 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if not a.end_to_end and (a.train_bev is None or a.val_bev is None):
         print("error: give --train-bev and --val-bev (the BEV caches), or --end-to-end", file=sys.stderr)
+        return 2
+    if not a.end_to_end and len(a.train) > 1:
+        print("error: several --train folders train end to end only (--end-to-end)", file=sys.stderr)
         return 2
     t_start = time.time()
     torch.set_num_threads(a.threads)
@@ -508,11 +549,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"initialised from {src}; fresh: {len(missing)} tensors (the head)")
 
     spec = IpmSpec.from_model(cfg) if a.end_to_end else None
-    train = MapPairs(a.train, None if a.end_to_end else a.train_bev, a.seed, a.train_limit, spec)
+    train = training_pairs(a.train, None if a.end_to_end else a.train_bev, a.seed, a.train_limit, spec)
     val = MapPairs(a.val, None if a.end_to_end else a.val_bev, a.seed, None, spec)
     if not a.end_to_end and cfg.view == "ipm":
         try:
-            for d, c in ((a.train, a.train_bev), (a.val, a.val_bev)):
+            for d, c in ((a.train[0], a.train_bev), (a.val, a.val_bev)):
                 check_cache_trunk(model, d, c, src)
         except ValueError as e:
             print(f"error: {e}", file=sys.stderr)
@@ -524,15 +565,22 @@ def main(argv: list[str] | None = None) -> int:
     val_pairs = [(i, 0) for i in range(min(val.count, a.val_max))]
     val_loader = DataLoader(val, batch_size=32, sampler=val_pairs, num_workers=0)
     train_config = {"trainer": "bevloc_model.train_head", "args": vars(a), "commit": _git_commit(),
-                    "data": {"train_dir": str(a.train), "val_dir": str(a.val)}}
+                    "data": {"train_dir": str(a.train[0]), "val_dir": str(a.val),
+                             **({"train_dirs": [str(f) for f in a.train]} if len(a.train) > 1 else {})}}
     # What the resumed weights were trained on before, so the provenance names every dataset.
     earlier: list[dict[str, Any]] = []
     if a.resume:
         earlier = [*ck.get("earlier_runs", []), *([ck["train_config"]] if "train_config" in ck else [])]
 
+    def train_record() -> dict[str, Any] | list[dict[str, Any]]:
+        # One set: its record, as before; several: one record each.
+        if isinstance(train, JoinedPairs):
+            return [data_record(f, pt.count) for f, pt in zip(a.train, train.parts)]
+        return data_record(a.train[0], train.cached())
+
     def provenance() -> dict[str, Any]:
         return {"step": state["step"], "samples_seen": state["samples"], "earlier_runs": earlier,
-                "train_config": {**train_config, "train": data_record(a.train, train.cached()),
+                "train_config": {**train_config, "train": train_record(),
                                  "val": data_record(a.val, len(val_pairs))}}
 
     logf = open(out / "log.jsonl", "a")

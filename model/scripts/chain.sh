@@ -16,6 +16,8 @@
 # Relation's (bevloc_model.bev_cache).
 #
 # --train-seed picks the training towns' places (a new seed is new data for a resumed run);
+# a comma list (--train-seed 101,102, end to end) trains on all those sets as one, so a
+# resumed run adds new towns to the ones it saw instead of replacing them;
 # arguments after `--` go to bevloc_model.train_head (e.g. --new-cycle --lr 1e-3
 # --total-samples 40000 for a second cosine cycle). Python: $PY, else .venv/bin/python, else
 # python3.
@@ -49,9 +51,17 @@ T=runtime/map/maps/tokyo_tier4/lanelet2_map.osm
 [ -f "$data/towns-val/index.json" ] || $B dataset --towns val --places 100 --count 2000 --seed 200 --perturbations 1 --out "$data/towns-val" --threads 2
 [ -f "$data/tokyo-test/index.json" ] || $B dataset --map $T --split all --count 1000 --seed 300 --perturbations 1 --out "$data/tokyo-test" --threads 2
 # Seed 100 keeps the folder name the earlier runs' provenance records; others get their own.
-train="$data/towns-train"
-[ "$seed" != 100 ] && train="$data/towns-train-s$seed"
-[ -f "$train/index.json" ] || $B dataset --towns train --places 2000 --count "$count" --seed "$seed" --out "$train" --threads 2
+trains=()
+for s in ${seed//,/ }; do
+  t="$data/towns-train"
+  [ "$s" != 100 ] && t="$data/towns-train-s$s"
+  [ -f "$t/index.json" ] || $B dataset --towns train --places 2000 --count "$count" --seed "$s" --out "$t" --threads 2
+  trains+=("$t")
+done
+train="${trains[0]}"
+if [ "${#trains[@]}" -gt 1 ] && [ "$e2e" != 1 ]; then
+  echo "chain.sh: several --train-seed sets train end to end only (--end-to-end)" >&2; exit 2
+fi
 
 $py -m bevloc_model.import_onnx --bundle model/artifacts/edge/f32 --out runs/imported.pt
 if [ -z "$view" ]; then
@@ -69,7 +79,7 @@ init=(--init runs/imported.pt --view "$view")
 # may have trained end to end since the shipped bundle), else the shipped one's import.
 # train_head refuses a cache another trunk made; a cache from another source is rebuilt.
 cache_init="${resume:-runs/imported.pt}"
-common=(--train "$train" --val "$data/towns-val" --out runs/matching --budget-min "$budget")
+common=(--train "${trains[@]}" --val "$data/towns-val" --out runs/matching --budget-min "$budget")
 # The committed log is the checkpoint's whole history: a resumed run into a fresh folder
 # starts its log from the checkpoint's, so the replaced log keeps the earlier runs' lines.
 if [ -n "$resume" ] && [ -f "${resume%.pt}.log.jsonl" ] && [ ! -s runs/matching/log.jsonl ]; then

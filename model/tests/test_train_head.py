@@ -244,3 +244,37 @@ def test_the_closed_form_sigma_is_the_heads() -> None:
     got = calibrated_sigma(var, scale, floor, cue.numpy())
     assert np.allclose(got, want, rtol=1e-4, atol=1e-6)
     assert not np.allclose(calibrated_sigma(var, scale[0], floor), want, rtol=1e-3)
+
+
+@pytest.mark.skipif(not (BUNDLE / "manifest.json").exists(), reason="no shipped f32 bundle")
+def test_several_training_sets_train_as_one(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--train A B (end to end): one set of both sets' samples, each indexed as its own, with
+    its own deviations; the checkpoint records both; head-only training refuses two."""
+    from bevloc_model.import_onnx import import_bundle
+    from bevloc_model.ipm import IpmSpec
+    from bevloc_model.train_head import JoinedPairs, MapPairs, training_pairs
+
+    cfg, sd = import_bundle(BUNDLE, "matching")
+    init = tmp_path / "init.pt"
+    torch.save({"model_config": to_dict(cfg), "model": sd}, init)
+    a = make_dataset(tmp_path / "a", n=4, k=2, shard_size=4)
+    b = make_dataset(tmp_path / "b", n=2, k=2, shard_size=4, seed=5)
+    spec = IpmSpec.from_model(cfg)
+    joined = training_pairs([str(a), str(b)], None, 3, None, spec)
+    assert isinstance(joined, JoinedPairs) and len(joined) == 6 and joined.cached() == 6
+    own_b = MapPairs(b, None, 3 + 1000, ipm=spec)[(1, 0)]
+    got = joined[(5, 0)]
+    assert int(got["sample_index"]) == 1 and torch.equal(got["images"], own_b["images"])
+    assert torch.equal(got["target"], own_b["target"])
+    with pytest.raises(IndexError):
+        joined[(6, 0)]
+    common = ["--val", str(a), "--batch", "2", "--workers", "0", "--val-max", "2", "--threads", "2",
+              "--budget-min", "100", "--max-samples", "2", "--seed", "3"]
+    out = tmp_path / "run"
+    assert main(["--init", str(init), "--end-to-end", "--train", str(a), str(b), "--out", str(out), *common]) == 0
+    rec = load_checkpoint(out / "last.pt")["train_config"]
+    assert [r["dir"] for r in rec["train"]] == [str(a), str(b)] and [r["samples_used"] for r in rec["train"]] == [4, 2]
+    assert rec["data"]["train_dirs"] == [str(a), str(b)]
+    assert main(["--init", str(init), "--train", str(a), str(b), "--train-bev", "x", "--val-bev", "y",
+                 "--out", str(tmp_path / "x"), *common]) == 2
+    assert "end to end only" in capsys.readouterr().err
