@@ -78,6 +78,18 @@ def eval_section() -> list[str]:
     out.append(row("initial (unrefined)", r["initial_mae"], r["initial_p90"], None))
     for m in need(r, "models", path):
         out.append(row(m["variant"], m["mae"], m["p90"], m.get("sigma_coverage")))
+    con = [m for m in r["models"] if m.get("constrained")]
+    if con:
+        # Records since the constrained rows: the frames a map element was in range of.
+        c0 = con[0]["constrained"]
+        out += ["", f"The {c0['frames']} of {r['frames']} frames the map constrained (the others had no map element "
+                "in range: the runtime reports them unconstrained and passes the initial pose through, "
+                "so the rows above carry their initial error):", "",
+                "| | lateral MAE (m) | lateral p90 (m) | longitudinal MAE (m) | longitudinal p90 (m) "
+                "| yaw MAE (deg) | yaw p90 (deg) | |", "|---|---|---|---|---|---|---|---|",
+                row("initial (unrefined)", c0["initial_mae"], c0["initial_p90"], None)]
+        for m in con:
+            out.append(row(m["variant"], m["constrained"]["mae"], m["constrained"]["p90"], None))
     out += ["", "One-sigma coverage: the fraction of frames whose error is within the network's sigma "
             "on that axis (0.683 when calibrated). The step latencies `eval` prints are unpinned and "
             "interleaved with rendering; the bench below is the one to quote."]

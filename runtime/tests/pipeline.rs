@@ -92,11 +92,15 @@ fn a_map_denser_than_the_head_reads_degrades_the_frame() {
     let (map, rig, mut b) = (map(), rig(), bundle("f32"));
     let (src, sets) = sets(&map, &rig, 1);
     let init = sets[0].initial.unwrap();
-    let full = localizer(&b, &rig, &map, &src, 1).step(&sets[0], init).unwrap();
+    let full = localizer(&b, &rig, &map, &src, 1)
+        .step(&sets[0], init)
+        .unwrap();
     assert_eq!(full.status, Status::Ok);
     // The same bundle declaring that its head reads 8 vectors: fewer than this map writes.
     b.manifest.map_tensor.as_mut().unwrap().splat_vectors = Some(8);
-    let est = localizer(&b, &rig, &map, &src, 1).step(&sets[0], init).unwrap();
+    let est = localizer(&b, &rig, &map, &src, 1)
+        .step(&sets[0], init)
+        .unwrap();
     assert_eq!(est.status, Status::Degraded);
     assert!(est.missing_cameras.is_empty());
 }

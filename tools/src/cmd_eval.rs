@@ -24,6 +24,9 @@ struct Track {
     errs: Vec<[f64; 3]>,
     latency_ms: Vec<f64>,
     status: [usize; 3],
+    /// Per set: whether the map constrained it (not `Status::Unconstrained`: the initial pose
+    /// passed through because no map element was in range).
+    constrained: Vec<bool>,
     coverage: Coverage,
 }
 
@@ -95,6 +98,7 @@ impl PoseSink for EvalSink<'_> {
             if let Some(sigma) = est.sigma {
                 t.coverage.add(est.delta, true_delta, sigma);
             }
+            t.constrained.push(est.status != Status::Unconstrained);
             t.status[match est.status {
                 Status::Ok => 0,
                 Status::Degraded => 1,
@@ -150,6 +154,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             errs: Vec::new(),
             latency_ms: Vec::new(),
             status: [0; 3],
+            constrained: Vec::new(),
             coverage: Coverage::default(),
         });
         locs.push(localizer(&b, &rig, &map, source.streams(), args.threads)?);
@@ -208,7 +213,34 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         if let Some(c) = t.coverage.json() {
             model["sigma_coverage"] = c;
         }
+        model["constrained"] = constrained_summary(&t.constrained, &t.errs, &initial_errs);
         models.push(model);
+    }
+    // The frames the map constrained: a frame with no map element in range passes the initial
+    // pose through (no model can refine it), so the rows above carry its initial error.
+    println!(
+        "\n| the constrained frames only | frames | lateral MAE (m) | lateral p90 (m) | longitudinal MAE (m) | longitudinal p90 (m) | yaw MAE (deg) | yaw p90 (deg) |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for (t, m) in tracks.iter().zip(&models) {
+        let c = &m["constrained"];
+        for (name, mae_key, p90_key) in [
+            ("initial", "initial_mae", "initial_p90"),
+            (t.name.as_str(), "mae", "p90"),
+        ] {
+            let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+            let (mm, pp) = (&c[mae_key], &c[p90_key]);
+            println!(
+                "| {name} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+                c["frames"],
+                f(mm, "lateral_m"),
+                f(pp, "lateral_m"),
+                f(mm, "longitudinal_m"),
+                f(pp, "longitudinal_m"),
+                f(mm, "yaw_deg"),
+                f(pp, "yaw_deg")
+            );
+        }
     }
     // Only for models whose head gives a sigma: the report of the others is as it was.
     let covered: Vec<_> = tracks
@@ -261,6 +293,26 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         println!("\nwrote {} and {}", path.display(), png.display());
     }
     Ok(())
+}
+
+/// The errors of the frames a model's map constrained, and the initial pose's on the same
+/// frames: `{"frames", "mae", "p90", "initial_mae", "initial_p90"}`.
+fn constrained_summary(
+    constrained: &[bool],
+    errs: &[[f64; 3]],
+    initial: &[[f64; 3]],
+) -> serde_json::Value {
+    let pick = |all: &[[f64; 3]]| -> Vec<[f64; 3]> {
+        all.iter()
+            .zip(constrained)
+            .filter(|(_, c)| **c)
+            .map(|(e, _)| *e)
+            .collect()
+    };
+    let (kept, kept_init) = (pick(errs), pick(initial));
+    let (m, p) = summary(&kept);
+    let (im, ip) = summary(&kept_init);
+    json!({"frames": kept.len(), "mae": m, "p90": p, "initial_mae": im, "initial_p90": ip})
 }
 
 /// One curve of the CDF plot: its name, colour and errors (lon m, lat m, yaw rad).
