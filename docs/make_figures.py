@@ -111,7 +111,9 @@ def model_section() -> list[str]:
         macs = m.get("macs", {}).get("frame_total", macs)
         size += sum(f.stat().st_size for f in path.parent.iterdir() if f.is_file())
         for key, name in (("initial", "initial"), ("refined", "refined"), ("refined_cue", "refined, a longitudinal cue in view"),
-                          ("refined_no_cue", "refined, no cue in view"), ("image_ablation", "image ablation (images of another sample)"),
+                          ("refined_no_cue", "refined, no cue in view"),
+                          ("refined_mapped", "refined, a map element in range"), ("initial_mapped", "initial, a map element in range"),
+                          ("image_ablation", "image ablation (images of another sample)"),
                           ("map_prior", "map-only prior")):
             if key not in t or (v != VARIANTS[0] and key in ("initial",)):
                 continue

@@ -80,7 +80,7 @@ def lane_centre_prior(m: np.ndarray, vm: np.ndarray) -> np.ndarray:
 
 
 def _onnx_predict(pair: OnnxPair, view: PairView, spec: ViewSpec, progress: Callable[[int], None]) -> dict[str, np.ndarray]:
-    preds, sigmas, targets, cues = [], [], [], []
+    preds, sigmas, targets, cues, mapped = [], [], [], [], []
     with_sigma = pair.has_sigma()
     for j in range(len(view)):
         it = {k: v.numpy() for k, v in view[j].items()}
@@ -94,8 +94,10 @@ def _onnx_predict(pair: OnnxPair, view: PairView, spec: ViewSpec, progress: Call
             preds.append(pair.delta(feeds))
         targets.append(it["target"])
         cues.append(np.asarray(it["has_cue"]).reshape(-1))
+        mapped.append(bool(np.asarray(it["element_mask"]).sum() > 0))
         progress(j)
-    out = {"delta": np.stack(preds), "target": np.stack(targets), "has_cue": np.concatenate(cues)}
+    out = {"delta": np.stack(preds), "target": np.stack(targets), "has_cue": np.concatenate(cues),
+           "mapped": np.asarray(mapped, bool)}
     if with_sigma:
         out["sigma"] = np.stack(sigmas)
     return out
@@ -118,6 +120,10 @@ def markdown(res: dict[str, Any]) -> str:
     if "image_ablation" in res:
         rows.append(("image ablation (images of another sample)", res["image_ablation"]))
     rows.append(("map-only lane-centring prior", res["map_prior"]))
+    if "refined_mapped" in res:
+        n = int(res["refined_mapped"]["n"])
+        rows += [(f"refined, the {n} pairs with a map element in range", res["refined_mapped"]),
+                 (f"initial, the same {n} pairs", res["initial_mapped"])]
     out = ["| | lateral MAE (m) | lateral p90 (m) | longitudinal MAE (m) | longitudinal p90 (m) | yaw MAE (deg) | yaw p90 (deg) |",
            "|---|---|---|---|---|---|---|"]
     for name, s in rows:
@@ -222,6 +228,13 @@ def main(argv: list[str] | None = None) -> int:
     res: dict[str, Any] = {"data": str(args.data), "pairs": len(pairs),
                            "source": args.checkpoint or str(args.onnx), "command": command_line()}
     res.update(report(main_out["delta"], main_out["target"], main_out["has_cue"]))
+    # The pairs whose map tensor holds an element: with none in range the runtime reports the
+    # frame unconstrained and passes the initial pose through (15 % of tokyo-test's pairs).
+    mapped = main_out["mapped"]
+    if mapped.any() and not mapped.all():
+        res["refined_mapped"] = summarize(pose_errors(main_out["delta"][mapped], main_out["target"][mapped]))
+        res["initial_mapped"] = summarize(pose_errors(np.zeros_like(main_out["target"][mapped], dtype=np.float64),
+                                                      main_out["target"][mapped]))
     if "sigma" in main_out:
         res["sigma"] = sigma_coverage(main_out["delta"], main_out["sigma"], main_out["target"])
         cue = main_out["has_cue"].astype(bool)
@@ -253,7 +266,8 @@ def main(argv: list[str] | None = None) -> int:
         mpath = args.onnx / "manifest.json"
         man = json.loads(mpath.read_text())
         man.setdefault("metrics", {})[args.data.name] = {
-            k: res[k] for k in ("refined", "initial", "image_ablation", "map_prior", "refined_cue", "refined_no_cue")
+            k: res[k] for k in ("refined", "initial", "image_ablation", "map_prior", "refined_cue", "refined_no_cue",
+                                "refined_mapped", "initial_mapped")
             if k in res} | {"pairs": len(pairs), "command": res["command"]}
         write_json(man, mpath)
         print(f"metrics recorded in {mpath}")
