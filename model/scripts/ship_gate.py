@@ -5,8 +5,11 @@
 Both files are ``bevloc_model.evaluate`` outputs over the *same* test pairs (ship.sh evaluates
 the shipped bundle again on today's data, so a regenerated test set cannot flatter either).
 The candidate is refused (exit 1) when any axis's refined MAE (lateral, longitudinal, yaw) is
-worse than the shipped one's by more than ``--tolerance`` (relative, default 0). Prints the
-comparison as a Markdown table either way. Needs only the standard library.
+worse than the shipped one's by more than ``--tolerance`` (relative, default 0) plus
+``SAME_WITHIN`` (1e-6 m or deg: the same weights in a graph that sums in another order, such as
+the packed splat's re-export, differ by about 1e-8 over 1,000 pairs; a model that is worse moves
+these means by 1e-3). Prints the comparison as a Markdown table either way. Needs only the
+standard library.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import json
 import sys
 from pathlib import Path
 
+SAME_WITHIN = 1e-6  # m or deg: float summation order, not the model
 AXES = (("lat_mae", "lateral MAE (m)"), ("lon_mae", "longitudinal MAE (m)"), ("yaw_mae", "yaw MAE (deg)"))
 
 
@@ -41,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     worse = []
     print("| axis | shipped | candidate | verdict |\n|---|---|---|---|")
     for key, label in AXES:
-        ok = new[key] <= old[key] * (1.0 + a.tolerance)
+        ok = new[key] <= old[key] * (1.0 + a.tolerance) + SAME_WITHIN
         print(f"| {label} | {old[key]:.3f} | {new[key]:.3f} | {'ok' if ok else 'WORSE'} |")
         if not ok:
             worse.append(label)
