@@ -33,7 +33,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     for root in args.datasets:
         c = written_vectors(root, args.pairs)
-        print(f"{root}: {len(c)} pairs, median {np.median(c):.0f}, p99 {np.percentile(c, 99):.0f}, max {c.max():.0f}")
+        # An empty map tensor: the runtime passes such a frame through as unconstrained.
+        print(f"{root}: {len(c)} pairs, median {np.median(c):.0f}, p99 {np.percentile(c, 99):.0f}, max {c.max():.0f}, "
+              f"no vector written {(c == 0).mean():.1%}")
     return 0
 
 
