@@ -474,6 +474,22 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_constrained_summary_keeps_only_the_constrained_frames() {
+        let errs = [[1.0, 0.1, 0.0], [9.0, 9.0, 9.0], [3.0, 0.3, 0.0]];
+        let initial = [[2.0, 0.2, 0.0], [9.0, 9.0, 9.0], [4.0, 0.4, 0.0]];
+        let s = constrained_summary(&[true, false, true], &errs, &initial);
+        assert_eq!(s["frames"], 2);
+        let near = |v: &serde_json::Value, want: f64| (v.as_f64().unwrap() - want).abs() < 1e-12;
+        assert!(near(&s["mae"]["longitudinal_m"], 2.0));
+        assert!(near(&s["mae"]["lateral_m"], 0.2));
+        assert!(near(&s["initial_mae"]["longitudinal_m"], 3.0));
+        assert!(near(&s["p90"]["longitudinal_m"], 3.0));
+        let none = constrained_summary(&[false, false, false], &errs, &initial);
+        assert_eq!(none["frames"], 0);
+        assert!(none["mae"]["lateral_m"].is_null() || near(&none["mae"]["lateral_m"], 0.0));
+    }
+
+    #[test]
     fn cdf_png_draws_three_panels_with_curves_and_legends() {
         // Two synthetic curves: an initial pose spread over the axes' ranges and a model
         // with a third of its errors, alternating signs (the plot takes |error|).
@@ -539,26 +555,5 @@ mod tests {
         assert_eq!(v["longitudinal"], 0.5);
         assert_eq!(v["lateral"], 0.5);
         assert_eq!(v["yaw"], 1.0);
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_constrained_summary_keeps_only_the_constrained_frames() {
-        let errs = [[1.0, 0.1, 0.0], [9.0, 9.0, 9.0], [3.0, 0.3, 0.0]];
-        let initial = [[2.0, 0.2, 0.0], [9.0, 9.0, 9.0], [4.0, 0.4, 0.0]];
-        let s = constrained_summary(&[true, false, true], &errs, &initial);
-        assert_eq!(s["frames"], 2);
-        let near = |v: &serde_json::Value, want: f64| (v.as_f64().unwrap() - want).abs() < 1e-12;
-        assert!(near(&s["mae"]["longitudinal_m"], 2.0));
-        assert!(near(&s["mae"]["lateral_m"], 0.2));
-        assert!(near(&s["initial_mae"]["longitudinal_m"], 3.0));
-        assert!(near(&s["p90"]["longitudinal_m"], 3.0));
-        let none = constrained_summary(&[false, false, false], &errs, &initial);
-        assert_eq!(none["frames"], 0);
-        assert!(none["mae"]["lateral_m"].is_null() || near(&none["mae"]["lateral_m"], 0.0));
     }
 }
