@@ -228,13 +228,6 @@ def main(argv: list[str] | None = None) -> int:
     res: dict[str, Any] = {"data": str(args.data), "pairs": len(pairs),
                            "source": args.checkpoint or str(args.onnx), "command": command_line()}
     res.update(report(main_out["delta"], main_out["target"], main_out["has_cue"]))
-    # The pairs whose map tensor holds an element: with none in range the runtime reports the
-    # frame unconstrained and passes the initial pose through (15 % of tokyo-test's pairs).
-    mapped = main_out["mapped"]
-    if mapped.any() and not mapped.all():
-        res["refined_mapped"] = summarize(pose_errors(main_out["delta"][mapped], main_out["target"][mapped]))
-        res["initial_mapped"] = summarize(pose_errors(np.zeros_like(main_out["target"][mapped], dtype=np.float64),
-                                                      main_out["target"][mapped]))
     if "sigma" in main_out:
         res["sigma"] = sigma_coverage(main_out["delta"], main_out["sigma"], main_out["target"])
         cue = main_out["has_cue"].astype(bool)
@@ -243,6 +236,12 @@ def main(argv: list[str] | None = None) -> int:
                 res[key] = sigma_coverage(main_out["delta"][sel], main_out["sigma"][sel], main_out["target"][sel])
     errs = {"refined": pose_errors(main_out["delta"], main_out["target"]),
             "initial": pose_errors(np.zeros_like(main_out["target"], dtype=np.float64), main_out["target"])}
+    # The pairs whose map tensor holds an element: with none in range the runtime reports the
+    # frame unconstrained and passes the initial pose through (15 % of tokyo-test's pairs).
+    mapped = main_out["mapped"]
+    if mapped.any() and not mapped.all():
+        res["refined_mapped"] = summarize(errs["refined"][mapped])
+        res["initial_mapped"] = summarize(errs["initial"][mapped])
     if not args.no_ablation and shift:
         abl = run(PairView(ds, pairs, image_shift=shift), "image ablation")
         e = pose_errors(abl["delta"], abl["target"])

@@ -139,20 +139,17 @@ class MapSplat(nn.Module):
         bsz = m.shape[0]
         v = m.reshape(bsz, -1, m.shape[-1])
         mask = (vector_mask * element_mask.unsqueeze(-1)).reshape(bsz, -1)
-        keep = 0
+        order = None
         if compact:
             keep = max(int(mask.sum(1).max()), 1)
+            order = torch.argsort(mask, dim=1, descending=True, stable=True)[:, :keep]
         elif 0 < self.capacity < mask.shape[1]:
-            keep = self.capacity
-        if keep:
-            if compact:
-                order = torch.argsort(mask, dim=1, descending=True, stable=True)[:, :keep]
-            else:
-                # Distinct keys, so torch, onnxruntime and tract pick the same vectors past the
-                # capacity: a written slot i scores 2 - i / N (lower slots first), an empty one 0.
-                n = mask.shape[1]
-                key = mask * (2.0 - torch.arange(n, dtype=mask.dtype, device=mask.device) / n)
-                order = torch.topk(key, keep, dim=1, sorted=False).indices
+            # Distinct keys, so torch, onnxruntime and tract pick the same vectors past the
+            # capacity: a written slot i scores 2 - i / N (lower slots first), an empty one 0.
+            n = mask.shape[1]
+            key = mask * (2.0 - torch.arange(n, dtype=mask.dtype, device=mask.device) / n)
+            order = torch.topk(key, self.capacity, dim=1, sorted=False).indices
+        if order is not None:
             v = torch.gather(v, 1, order.unsqueeze(-1).expand(-1, -1, v.shape[-1]))
             mask = torch.gather(mask, 1, order)
         sx, sy = v[..., 0] * self.hx + self.cx, v[..., 1] * self.hy + self.cy
