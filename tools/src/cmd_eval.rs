@@ -219,28 +219,24 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     // The frames the map constrained: a frame with no map element in range passes the initial
     // pose through (no model can refine it), so the rows above carry its initial error.
     println!(
-        "\n| the constrained frames only | frames | lateral MAE (m) | lateral p90 (m) | longitudinal MAE (m) | longitudinal p90 (m) | yaw MAE (deg) | yaw p90 (deg) |"
+        "\n| the constrained frames only | lateral MAE (m) | lateral p90 (m) | longitudinal MAE (m) | longitudinal p90 (m) | yaw MAE (deg) | yaw p90 (deg) | | |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for (t, m) in tracks.iter().zip(&models) {
         let c = &m["constrained"];
-        for (name, mae_key, p90_key) in [
-            ("initial", "initial_mae", "initial_p90"),
-            (t.name.as_str(), "mae", "p90"),
-        ] {
-            let f = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
-            let (mm, pp) = (&c[mae_key], &c[p90_key]);
-            println!(
-                "| {name} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
-                c["frames"],
-                f(mm, "lateral_m"),
-                f(pp, "lateral_m"),
-                f(mm, "longitudinal_m"),
-                f(pp, "longitudinal_m"),
-                f(mm, "yaw_deg"),
-                f(pp, "yaw_deg")
-            );
-        }
+        let n = &c["frames"];
+        row(
+            &format!("initial, {n} frames"),
+            &c["initial_mae"],
+            &c["initial_p90"],
+            None,
+        );
+        row(
+            &format!("{}, {n} frames", t.name),
+            &c["mae"],
+            &c["p90"],
+            None,
+        );
     }
     // Only for models whose head gives a sigma: the report of the others is as it was.
     let covered: Vec<_> = tracks
