@@ -210,6 +210,11 @@ class MatchingConfig:
     # slots, where a typical map writes 300 and the busiest seen 660 (model/doc/experiments.md,
     # "The packed splat"). A quarter of the dense splat's MACs; 0 splats every slot.
     splat_vectors: int = 1024
+    # Sub-cell steps of the shift hypotheses per BEV cell along (x, y): the BEV features are
+    # resampled at each sub-cell offset with the yaw (Grid.resamplings), so (1, 2) scores
+    # lateral shifts every 0.25 m on 0.5 m cells for twice the rotation Gather and score MatMul
+    # (the map branch is unchanged). (1, 1): whole cells only.
+    shift_phases: tuple[int, int] = (1, 1)
 
 
 @dataclass(frozen=True)
@@ -534,6 +539,8 @@ def validate_model_config(cfg: ModelConfig, source: str) -> None:
             fail("matching.feat_dim and splat_sigma_m must be positive, window >= 0")
         if mc.splat_vectors < 0:
             fail("matching.splat_vectors must be >= 0 (0: splat every slot)")
+        if len(mc.shift_phases) != 2 or any(int(p) != p or not 1 <= p <= 4 for p in mc.shift_phases):
+            fail(f"matching.shift_phases must be two whole numbers 1 to 4 (x, y), not {list(mc.shift_phases)}")
 
 
 def validate_train_config(cfg: TrainConfig, source: str) -> None:

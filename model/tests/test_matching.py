@@ -63,18 +63,26 @@ def _bev_of(splat: MapSplat, cfg: ModelConfig, lines) -> torch.Tensor:
     """The true-frame raster cropped to the BEV grid: a perfect BEV feature map."""
     m, vm = _map_tensor(lines, cfg)
     g = Grid.of(cfg)
-    r = splat(m, vm, torch.ones(1, cfg.map_elements))
+    r = splat(m, vm, torch.ones(1, cfg.map_elements))[:, :5]  # phase 0: the map at the cells
     return r[:, :, g.shift_rows : g.shift_rows + cfg.bev.rows, g.shift_cols : g.shift_cols + cfg.bev.cols]
 
 
-@pytest.mark.parametrize("truth", [(1.0, -0.5, math.radians(1.0)), (-1.5, 0.5, math.radians(-1.5)),
-                                   (0.0, 0.0, 0.0), (2.0, 1.0, math.radians(2.0))])
-def test_correlation_peaks_at_the_true_pose(truth: tuple[float, float, float]) -> None:
-    cfg = _cfg()
+def _with_phases(cfg: ModelConfig, phases: tuple[int, int]) -> ModelConfig:
+    return dataclasses.replace(cfg, matching=dataclasses.replace(cfg.matching, shift_phases=phases))
+
+
+@pytest.mark.parametrize("phases,truth", [
+    ((1, 1), (1.0, -0.5, math.radians(1.0))), ((1, 1), (-1.5, 0.5, math.radians(-1.5))),
+    ((1, 1), (0.0, 0.0, 0.0)), ((1, 1), (2.0, 1.0, math.radians(2.0))),
+    # Sub-cell phases: the truth between two BEV cells is a hypothesis of its own.
+    ((1, 2), (1.0, -0.25, math.radians(1.0))), ((1, 2), (-0.5, 0.75, 0.0)),
+    ((2, 2), (0.25, 0.25, math.radians(-1.0))), ((2, 2), (-1.75, -0.75, 0.0))])
+def test_correlation_peaks_at_the_true_pose(phases: tuple[int, int], truth: tuple[float, float, float]) -> None:
+    cfg = _with_phases(_cfg(), phases)
     head, splat = _identity_head(cfg)
     bev = _bev_of(splat, cfg, _in_true_frame(_scene(), truth))
     m, vm = _map_tensor(_scene(), cfg)
-    mapf = splat(m, vm, torch.ones(1, cfg.map_elements)).reshape(1, 5, -1)
+    mapf = splat(m, vm, torch.ones(1, cfg.map_elements)).reshape(1, head.grid.phases, 5, -1)
     # The BEV branch without its convs: rotate the raw raster channels.
     n = cfg.bev.rows * cfg.bev.cols
     flat = torch.cat([bev.reshape(1, 5, n), torch.zeros(1, 5, 1)], 2)
@@ -108,6 +116,20 @@ def test_soft_target_is_a_distribution_at_the_truth() -> None:
     assert torch.allclose(mean[0], t[0], atol=1e-5)
     # Out of range: clamped onto the corner hypothesis.
     assert torch.allclose(mean[1], torch.tensor([2.0, 1.0, math.radians(2.0)]), atol=1e-5)
+
+
+def test_a_phased_grid_is_a_finer_regular_grid_holding_zero() -> None:
+    g = Grid.of(_with_phases(_cfg(), (1, 2)))
+    c = g.coords()
+    assert g.hypotheses == 2 * Grid.of(_cfg()).hypotheses and c.shape == (g.hypotheses, 3)
+    ys = torch.unique(c[:, 1])
+    assert torch.allclose(ys, torch.arange(-1.0, 1.26, 0.25))  # 0.25 m steps, -1 to +1.25 m
+    assert torch.unique(c[:, 0]).numel() == 2 * g.shift_rows + 1  # x: whole cells only
+    assert len({tuple(r) for r in c.tolist()}) == g.hypotheses  # every hypothesis once
+    assert (c == 0).all(1).any()
+    t = torch.tensor([[0.3, 0.6, math.radians(-0.2)], [-5.0, 5.0, 0.0]])
+    w = soft_target(g, t)
+    assert torch.allclose(w @ c, torch.tensor([[0.3, 0.6, math.radians(-0.2)], [-2.0, 1.25, 0.0]]), atol=1e-5)
 
 
 def test_readout_interpolates_and_flat_posterior_has_large_sigma() -> None:
@@ -151,10 +173,11 @@ def test_head_runs_and_backpropagates() -> None:
     assert head.bev_net[0].weight.grad is not None and head.map_net[0].weight.grad is not None
 
 
-def test_training_and_export_forms_agree() -> None:
+@pytest.mark.parametrize("phases", [(1, 1), (1, 2), (2, 2)])
+def test_training_and_export_forms_agree(phases: tuple[int, int]) -> None:
     """grid_sample + FFT + compacted splat (training) == Gather taps + unfold MatMul + dense
-    splat (the exported graph)."""
-    cfg = _cfg()
+    splat (the exported graph), with and without sub-cell phases."""
+    cfg = _with_phases(_cfg(), phases)
     torch.manual_seed(0)
     head = MatchingHead(cfg, 32).eval()
     bev = torch.randn(2, 32, cfg.bev.rows, cfg.bev.cols)

@@ -55,46 +55,72 @@ CLASS_SCALE = 4.0
 
 
 class Grid(NamedTuple):
-    """The hypothesis grid of a config."""
+    """The hypothesis grid of a config: sub-cell phases x yaws x whole-cell shifts.
+
+    A phase is a sub-cell offset ``(a / phase_rows, b / phase_cols)`` cells (a, b = 0 .. phases
+    - 1) at which the map is splatted (exactly: the splat is analytic), so the whole-cell
+    correlation of each phase's map features scores shifts on a grid ``phase_rows`` (x) and
+    ``phase_cols`` (y) times finer than the BEV cell. The grid runs from ``-shift_rows`` cells to
+    ``shift_rows + (phase_rows - 1) / phase_rows`` (zero is always a hypothesis)."""
 
     shift_rows: int  # +- whole cells along x
     shift_cols: int  # +- whole cells along y
     yaw_steps: int
     yaw_step_rad: float
     cell_m: float
+    phase_rows: int = 1  # sub-cell steps per cell along x
+    phase_cols: int = 1  # sub-cell steps per cell along y
 
     @staticmethod
     def of(cfg: ModelConfig) -> "Grid":
         cell = cfg.bev.cell_m
         steps = cfg.matching.yaw_steps
         half_yaw = math.radians(cfg.target_range[2])
+        pr, pc = cfg.matching.shift_phases
         return Grid(int(round(cfg.target_range[0] / cell)), int(round(cfg.target_range[1] / cell)), steps,
-                    2.0 * half_yaw / (steps - 1), cell)
+                    2.0 * half_yaw / (steps - 1), cell, int(pr), int(pc))
 
     @property
     def shifts(self) -> int:
+        """Whole-cell shifts (what one correlation scores)."""
         return (2 * self.shift_rows + 1) * (2 * self.shift_cols + 1)
 
     @property
+    def phases(self) -> int:
+        return self.phase_rows * self.phase_cols
+
+    @property
     def hypotheses(self) -> int:
-        return self.yaw_steps * self.shifts
+        return self.phases * self.yaw_steps * self.shifts
+
+    def steps(self) -> tuple[float, float, float]:
+        """One grid step per axis (m, m, rad)."""
+        return (self.cell_m / self.phase_rows, self.cell_m / self.phase_cols, self.yaw_step_rad)
+
+    def phase_offsets(self) -> list[tuple[float, float]]:
+        """(x m, y m) of each phase, x-major: the map of phase d is splatted at ``p + d``."""
+        sx, sy, _ = self.steps()
+        return [(a * sx, b * sy) for a in range(self.phase_rows) for b in range(self.phase_cols)]
 
     def coords(self) -> torch.Tensor:
-        """[hypotheses, 3] (x m, y m, yaw rad) in hypothesis order (yaw-major, then x, then y)."""
+        """[hypotheses, 3] (x m, y m, yaw rad) in hypothesis order (phase, then yaw, then
+        whole-cell x, then y: the order the scores come out in)."""
         k = torch.arange(self.yaw_steps, dtype=torch.float64) - (self.yaw_steps - 1) / 2
         i = torch.arange(2 * self.shift_rows + 1, dtype=torch.float64) - self.shift_rows
         j = torch.arange(2 * self.shift_cols + 1, dtype=torch.float64) - self.shift_cols
         kk, ii, jj = torch.meshgrid(k, i, j, indexing="ij")
-        return torch.stack([ii * self.cell_m, jj * self.cell_m, kk * self.yaw_step_rad], -1).reshape(-1, 3).float()
+        out = [torch.stack([ii * self.cell_m + px, jj * self.cell_m + py, kk * self.yaw_step_rad], -1).reshape(-1, 3)
+               for px, py in self.phase_offsets()]
+        return torch.cat(out).float()
 
     def units(self) -> torch.Tensor:
-        """[hypotheses, 3] the same in grid steps (x cells, y cells, yaw steps)."""
-        c = self.coords()
-        return c / torch.tensor([self.cell_m, self.cell_m, self.yaw_step_rad])
+        """[hypotheses, 3] the same in grid steps (integers: x steps, y steps, yaw steps)."""
+        return torch.round(self.coords().double() / torch.tensor(self.steps(), dtype=torch.float64)).float()
 
 
 class MapSplat(nn.Module):
-    """map [B, E, V, 8], vector_mask [B, E, V] -> raster [B, 5, rows + 2 sr, cols + 2 sc]."""
+    """map [B, E, V, 8], vector_mask [B, E, V] -> raster [B, phases * 5, rows + 2 sr, cols +
+    2 sc]: each phase's five channels in turn, phase d's cell p holding the map at ``p + d``."""
 
     xs: torch.Tensor
     ys: torch.Tensor
@@ -107,6 +133,7 @@ class MapSplat(nn.Module):
         y_left = b.y_max + g.shift_cols * b.cell_m
         self.register_buffer("xs", (x_top - (torch.arange(self.rows) + 0.5) * b.cell_m).float(), persistent=False)
         self.register_buffer("ys", (y_left - (torch.arange(self.cols) + 0.5) * b.cell_m).float(), persistent=False)
+        self.offsets = g.phase_offsets()
         self.cx, self.hx = (b.x_max + b.x_min) / 2, (b.x_max - b.x_min) / 2
         self.cy, self.hy = (b.y_max + b.y_min) / 2, (b.y_max - b.y_min) / 2
         sigma = cfg.matching.splat_sigma_m
@@ -121,13 +148,22 @@ class MapSplat(nn.Module):
         return torch.exp(-torch.clamp((p.unsqueeze(-1) - centres) ** 2 * self.inv_two_var, max=30.0))
 
     def _splat(self, px: torch.Tensor, py: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
-        """points [B, P], weights [B, P, ch] -> [B, ch, rows, cols] (separable Gaussian)."""
-        a = self._kernel(px, self.xs)  # [B, P, rows]
-        bm = self._kernel(py, self.ys)  # [B, P, cols]
-        ch = w.shape[-1]
-        wb = (w.unsqueeze(-1) * bm.unsqueeze(-2)).reshape(px.shape[0], px.shape[1], ch * self.cols)
-        r = torch.matmul(a.transpose(1, 2), wb)  # [B, rows, ch * cols]
-        return r.reshape(px.shape[0], self.rows, ch, self.cols).permute(0, 2, 1, 3)
+        """points [B, P], weights [B, P, ch] -> [B, phases * ch, rows, cols] (separable
+        Gaussian; a phase's kernels are those of its offset grid, shared between phases that
+        share an offset along an axis)."""
+        bsz, ch = px.shape[0], w.shape[-1]
+        ka: dict[float, torch.Tensor] = {}
+        kb: dict[float, torch.Tensor] = {}
+        out = []
+        for ox, oy in self.offsets:
+            if ox not in ka:
+                ka[ox] = self._kernel(px, self.xs + ox)  # [B, P, rows]
+            if oy not in kb:
+                kb[oy] = self._kernel(py, self.ys + oy)  # [B, P, cols]
+            wb = (w.unsqueeze(-1) * kb[oy].unsqueeze(-2)).reshape(bsz, px.shape[1], ch * self.cols)
+            r = torch.matmul(ka[ox].transpose(1, 2), wb)  # [B, rows, ch * cols]
+            out.append(r.reshape(bsz, self.rows, ch, self.cols).permute(0, 2, 1, 3))
+        return out[0] if len(out) == 1 else torch.cat(out, 1)
 
     def forward(self, m: torch.Tensor, vector_mask: torch.Tensor, element_mask: torch.Tensor,
                 compact: bool = False) -> torch.Tensor:
@@ -170,7 +206,13 @@ class MapSplat(nn.Module):
         not_point = 1.0 - hot[4]
         ends_w = torch.cat([v[..., 6] * mask * not_point, v[..., 7] * mask * not_point], 1).unsqueeze(-1)
         ends = self._splat(torch.cat([sx, ex], 1), torch.cat([sy, ey], 1), ends_w)
-        return torch.cat([lines, ends], 1)
+        if len(self.offsets) == 1:
+            return torch.cat([lines, ends], 1)
+        # Phase-major channels: each phase's four line channels, then its ends channel.
+        p = len(self.offsets)
+        lines = lines.reshape(bsz, p, 4, self.rows, self.cols)
+        ends = ends.reshape(bsz, p, 1, self.rows, self.cols)
+        return torch.cat([lines, ends], 2).reshape(bsz, p * RASTER_CHANNELS, self.rows, self.cols)
 
 
 def map_cue(m: torch.Tensor, vector_mask: torch.Tensor, element_mask: torch.Tensor) -> torch.Tensor:
@@ -291,6 +333,11 @@ class MatchingHead(nn.Module):
         mc, self.grid = cfg.matching, Grid.of(cfg)
         self.n = cfg.bev.rows * cfg.bev.cols
         self.window = mc.window
+        # The window is +-``window`` whole cells (and yaw steps) whatever the phases: in grid
+        # steps, ``window`` x the phases along x and y.
+        self.register_buffer("window_steps", torch.tensor(
+            [mc.window * self.grid.phase_rows, mc.window * self.grid.phase_cols, mc.window], dtype=torch.float32),
+            persistent=False)
         self.splat = MapSplat(cfg)
         self.map_net = _conv_stack(RASTER_CHANNELS, mc.map_channels, mc.feat_dim, norm=False)
         self.bev_net = _conv_stack(bev_channels, mc.bev_channels, mc.feat_dim, norm=True)
@@ -322,10 +369,14 @@ class MatchingHead(nn.Module):
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)  # type: ignore[arg-type]
 
     def map_features(self, m: torch.Tensor, vector_mask: torch.Tensor, element_mask: torch.Tensor) -> torch.Tensor:
-        """The map branch: [B, D, rows_ext * cols_ext] (export form) or [B, D, rows_ext,
-        cols_ext] (training form)."""
-        f = self.map_net(self.splat(m, vector_mask, element_mask, compact=not self.export_form))
-        return f.reshape(f.shape[0], f.shape[1], -1) if self.export_form else f
+        """The map branch, one map per sub-cell phase: [B, phases, D, rows_ext * cols_ext]
+        (export form) or [B, phases, D, rows_ext, cols_ext] (training form)."""
+        r = self.splat(m, vector_mask, element_mask, compact=not self.export_form)
+        bsz, p = r.shape[0], self.grid.phases
+        f = self.map_net(r.reshape(bsz * p, RASTER_CHANNELS, r.shape[2], r.shape[3]))
+        if self.export_form:
+            return f.reshape(bsz, p, f.shape[1], -1)
+        return f.reshape(bsz, p, f.shape[1], f.shape[2], f.shape[3])
 
     def bev_features(self, bev: torch.Tensor) -> torch.Tensor:
         """The BEV branch: the features rotated for every yaw hypothesis, [B, K, D * N]
@@ -350,10 +401,10 @@ class MatchingHead(nn.Module):
         """Rotated BEV features x map features -> logits [B, K * S] (either form)."""
         if not self.export_form:
             return self._scores_fft(rotated, mapf)
-        bsz, d = mapf.shape[0], mapf.shape[1]
+        bsz, p, d = mapf.shape[0], mapf.shape[1], mapf.shape[2]
         s = self.grid.shifts
-        unf = torch.index_select(mapf, 2, self.unfold).reshape(bsz, d * self.n, s)
-        sc = torch.matmul(rotated, unf)  # [B, K, S]
+        unf = torch.index_select(mapf, 3, self.unfold).reshape(bsz, p, d * self.n, s)
+        sc = torch.matmul(rotated.unsqueeze(1), unf)  # [B, phases, K, S]
         return sc.reshape(bsz, -1) * (torch.exp(self.log_temperature) * self.norm)
 
     def _scores_fft(self, rotated: torch.Tensor, mapf: torch.Tensor) -> torch.Tensor:
@@ -363,10 +414,10 @@ class MatchingHead(nn.Module):
         g = self.grid
         bsz, k, d, h, w = rotated.shape
         hm, wm = mapf.shape[-2], mapf.shape[-1]
-        fb = torch.fft.rfft2(rotated.float(), s=(hm, wm))  # [B, K, D, hm, wm/2+1]
-        fm = torch.fft.rfft2(mapf.float()).unsqueeze(1)  # [B, 1, D, hm, wm/2+1]
-        corr = torch.fft.irfft2((torch.conj(fb) * fm).sum(2), s=(hm, wm))  # [B, K, hm, wm]
-        c = corr[:, :, : 2 * g.shift_rows + 1, : 2 * g.shift_cols + 1].flip(-2, -1)
+        fb = torch.fft.rfft2(rotated.float(), s=(hm, wm)).unsqueeze(1)  # [B, 1, K, D, hm, wm/2+1]
+        fm = torch.fft.rfft2(mapf.float()).unsqueeze(2)  # [B, phases, 1, D, hm, wm/2+1]
+        corr = torch.fft.irfft2((torch.conj(fb) * fm).sum(3), s=(hm, wm))  # [B, phases, K, hm, wm]
+        c = corr[..., : 2 * g.shift_rows + 1, : 2 * g.shift_cols + 1].flip(-2, -1)
         return c.reshape(bsz, -1) * (torch.exp(self.log_temperature) * self.norm)
 
     def readout(self, logits: torch.Tensor, cue: torch.Tensor) -> MatchingOutput:
@@ -376,7 +427,7 @@ class MatchingHead(nn.Module):
         var = torch.clamp(p @ (self.coords * self.coords) - mean * mean, min=0.0)
         peak = torch.argmax(logits, dim=1)
         at = self.units[peak]  # [B, 3]
-        near = (torch.abs(self.units.unsqueeze(0) - at.unsqueeze(1)) <= self.window + 0.5).all(-1)
+        near = (torch.abs(self.units.unsqueeze(0) - at.unsqueeze(1)) <= self.window_steps + 0.5).all(-1)
         pw = p * near.to(p.dtype)
         mass = pw.sum(1, keepdim=True)
         window_mean = (pw @ self.coords) / mass
@@ -400,10 +451,10 @@ class MatchingHead(nn.Module):
 def soft_target(grid: Grid, target: torch.Tensor) -> torch.Tensor:
     """The true pose [B, 3] (x m, y m, yaw rad) as trilinear weights over the hypotheses
     [B, hypotheses] (clamped into the grid: a deviation's inverse can reach a few cm past it)."""
-    step = torch.tensor([grid.cell_m, grid.cell_m, grid.yaw_step_rad], device=target.device, dtype=torch.float32)
-    half = torch.tensor([grid.shift_rows, grid.shift_cols, (grid.yaw_steps - 1) / 2], device=target.device)
-    u = torch.clamp(target.float() / step, -half, half)  # [B, 3] in grid steps
+    step = torch.tensor(grid.steps(), device=target.device, dtype=torch.float32)
     units = grid.units().to(target.device)  # [H, 3]
+    lo, hi = units.amin(0), units.amax(0)  # the grid's corners (a phased grid is not symmetric)
+    u = torch.clamp(target.float() / step, lo, hi)  # [B, 3] in grid steps
     w = torch.relu(1.0 - torch.abs(units.unsqueeze(0) - u.unsqueeze(1)))  # [B, H, 3]
     return w.prod(-1)
 
