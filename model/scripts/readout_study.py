@@ -52,7 +52,9 @@ def readouts(grid: Grid, logits: torch.Tensor) -> dict[str, torch.Tensor]:
     at = units[logits.argmax(1)]
 
     def window(w: int) -> tuple[torch.Tensor, torch.Tensor]:
-        near = (torch.abs(units[None] - at[:, None]) <= w + 0.5).all(-1).double()
+        # +-w whole cells (and yaw steps), as the head's window: w x the phases in grid steps.
+        steps = torch.tensor([w * grid.phase_rows, w * grid.phase_cols, w], dtype=torch.float64)
+        near = (torch.abs(units[None] - at[:, None]) <= steps + 0.5).all(-1).double()
         pw = p * near
         return (pw @ coords) / pw.sum(1, keepdim=True), pw.sum(1, keepdim=True)
 
