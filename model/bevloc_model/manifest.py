@@ -186,7 +186,10 @@ def build_manifest(variant: str, folder: Path, cfg: ModelConfig, feat_shape: tup
         "training": {"checkpoint": checkpoint_path,
                      "step": (checkpoint or {}).get("step"),
                      "samples_seen": (checkpoint or {}).get("samples_seen"),
-                     "train_config": (checkpoint or {}).get("train_config")},
+                     "train_config": (checkpoint or {}).get("train_config"),
+                     # The runs the weights came through before this one (oldest first), so the
+                     # manifest names every dataset the shipped weights were trained on.
+                     "earlier_runs": (checkpoint or {}).get("earlier_runs", [])},
         "parity": parity,
         "metrics": {},
         "made_by": command_line(),

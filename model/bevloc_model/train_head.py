@@ -567,10 +567,10 @@ def main(argv: list[str] | None = None) -> int:
     train_config = {"trainer": "bevloc_model.train_head", "args": vars(a), "commit": _git_commit(),
                     "data": {"train_dir": str(a.train[0]), "val_dir": str(a.val),
                              **({"train_dirs": [str(f) for f in a.train]} if len(a.train) > 1 else {})}}
-    # What the resumed weights were trained on before, so the provenance names every dataset.
-    earlier: list[dict[str, Any]] = []
-    if a.resume:
-        earlier = [*ck.get("earlier_runs", []), *([ck["train_config"]] if "train_config" in ck else [])]
+    # What the resumed or initialising weights were trained on before, so the provenance names
+    # every dataset (an --init from a trained checkpoint carries its runs too; an imported
+    # front end has none).
+    earlier: list[dict[str, Any]] = [*ck.get("earlier_runs", []), *([ck["train_config"]] if "train_config" in ck else [])]
 
     def train_record() -> dict[str, Any] | list[dict[str, Any]]:
         # One set: its record, as before; several: one record each.

@@ -6,27 +6,33 @@ with the selection score of ``train_head`` (each axis relative to its initial er
 Used to choose the readout on validation data before anything is measured on Tokyo.
 
     python model/scripts/readout_study.py --checkpoint model/checkpoints/matching.pt \
-        --data data/towns-val --bev data/towns-val.bev
+        --data data/towns-val --bev data/towns-val.bev [--set 'matching.shift_phases=[1,2]']
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 from collections.abc import Callable
 
 import torch
 from torch.utils.data import DataLoader
 
-from bevloc_model.config import model_config_from_dict
+from bevloc_model.config import apply_overrides, model_config_from_dict, parse_overrides
 from bevloc_model.network.matching import Grid
 from bevloc_model.network.model import build_model
 from bevloc_model.train_head import MapPairs
 
 
-def logits_of(checkpoint: str, data: str, bev: str) -> tuple[Grid, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(grid, logits [N, H], targets [N, 3], has_cue [N]) over the first stored pair of each sample."""
+def logits_of(checkpoint: str, data: str, bev: str, overrides: list[str] | None = None
+              ) -> tuple[Grid, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(grid, logits [N, H], targets [N, 3], has_cue [N]) over the first stored pair of each
+    sample; ``overrides`` (``--set``) change the head's config where the weights allow it (the
+    hypothesis grid: ``matching.shift_phases``, ``matching.yaw_steps``)."""
     ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    cfg = model_config_from_dict(dict(ck["model_config"]), f"{checkpoint}:model_config")
+    mc = copy.deepcopy(dict(ck["model_config"]))
+    apply_overrides(mc, parse_overrides(overrides))
+    cfg = model_config_from_dict(mc, f"{checkpoint}:model_config")
     model = build_model(cfg)
     model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ck["model"].items()}, strict=False)
     model.eval()
@@ -82,9 +88,11 @@ def main() -> None:
     ap.add_argument("--checkpoint", required=True)
     ap.add_argument("--data", required=True)
     ap.add_argument("--bev", required=True)
+    ap.add_argument("--set", action="append", default=[],
+                    help="head config override the weights allow, e.g. 'matching.shift_phases=[1,2]'")
     a = ap.parse_args()
     torch.set_num_threads(2)
-    grid, logits, target, cue = logits_of(a.checkpoint, a.data, a.bev)
+    grid, logits, target, cue = logits_of(a.checkpoint, a.data, a.bev, a.set)
     print(f"{len(target)} pairs of {a.data}, {int(cue.sum())} with a cue in range\n")
     print("| readout | longitudinal (m) | with a cue / without | lateral (m) | yaw (deg) | score |")
     print("|---|---|---|---|---|---|")

@@ -82,6 +82,14 @@ def test_trains_checkpoints_calibrates_and_resumes(tmp_path: Path) -> None:
     args2 = [a if a != str(out) else str(out2) for a in common]
     assert main(["--resume", str(tmp_path / "unbeatable.pt"), "--budget-min", "100", "--max-samples", "14", *args2]) == 0
     assert (out2 / "last.pt").exists() and not (out2 / "best.pt").exists()
+    # A fresh run initialised from a trained checkpoint (another head config, say) carries the
+    # runs its weights came through, so its manifest still names every dataset.
+    out3 = tmp_path / "run3"
+    args3 = [a if a != str(out) else str(out3) for a in common]
+    trained = load_checkpoint(out / "last.pt")
+    assert main(["--init", str(out / "last.pt"), "--budget-min", "100", "--max-samples", "2", *args3]) == 0
+    chained = load_checkpoint(out3 / "last.pt")
+    assert chained["earlier_runs"] == [*trained["earlier_runs"], trained["train_config"]]
     # Re-validation and sigma re-calibration of a checkpoint (bevloc_model.calibrate): the
     # weights stay, the held-out record and the resumable best are measured again.
     from bevloc_model.calibrate import main as calibrate
