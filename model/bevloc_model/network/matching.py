@@ -20,7 +20,10 @@ rotations, FFT for the correlation); ``model/tests/test_matching.py`` checks the
 - :class:`Rotations` (constant bilinear taps): the BEV features resampled for each yaw
   hypothesis, ``F_psi(p) = F(R(-psi) p)``.
 - the correlation ``score(psi, t) = sum_p F_psi(p) . M(p + t)``: a constant Gather unfolds
-  the map features into every whole-cell shift and one MatMul scores all hypotheses.
+  the map features into every whole-cell shift and one MatMul scores all hypotheses. With
+  sub-cell phases (``matching.shift_phases``, :class:`Grid`) the map is splatted and encoded
+  once per phase d, ``M_d(p) = M(p + d)``, and each phase's correlation scores ``t + d``: the
+  shipped (1, 2) scores lateral shifts every 0.25 m on 0.5 m cells.
 - the readout: softmax over all hypotheses; the pose is the posterior mean within
   +-``window`` cells of the peak (sub-cell precision, no pull towards the centre from far
   modes), blended with the full posterior mean by the mass outside the window; sigma is the
