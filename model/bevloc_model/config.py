@@ -190,7 +190,8 @@ class MatchingConfig:
     """The matching-volume pose head (:mod:`bevloc_model.network.matching`).
 
     Hypotheses: ``yaw_steps`` yaws over +-``target_range[2]`` and every whole BEV-cell shift
-    within +-``target_range[0]`` (x) and +-``target_range[1]`` (y). The map is splatted with a
+    within +-``target_range[0]`` (x) and +-``target_range[1]`` (y), each refined by
+    ``shift_phases`` sub-cell steps per cell along x and y. The map is splatted with a
     Gaussian of ``splat_sigma_m`` into ``raster channels`` (boundary, divider, stop line and
     crossing, pole, dash and line ends) on the BEV grid widened by the shift range; both sides
     become ``feat_dim``-channel features through the ``bev_channels`` / ``map_channels``
@@ -210,10 +211,11 @@ class MatchingConfig:
     # slots, where a typical map writes 300 and the busiest seen 660 (model/doc/experiments.md,
     # "The packed splat"). A quarter of the dense splat's MACs; 0 splats every slot.
     splat_vectors: int = 1024
-    # Sub-cell steps of the shift hypotheses per BEV cell along (x, y): the BEV features are
-    # resampled at each sub-cell offset with the yaw (Grid.resamplings), so (1, 2) scores
-    # lateral shifts every 0.25 m on 0.5 m cells for twice the rotation Gather and score MatMul
-    # (the map branch is unchanged). (1, 1): whole cells only.
+    # Sub-cell steps of the shift hypotheses per BEV cell along (x, y): the map is splatted
+    # and encoded again at each sub-cell offset (Grid.phase_offsets), so (1, 2), the shipped
+    # head's, scores lateral shifts every 0.25 m on 0.5 m cells for a second map branch (splat
+    # and map_net) and twice the score MatMul and unfold (model/doc/experiments.md, "Sub-cell
+    # shift phases"). (1, 1): whole cells only.
     shift_phases: tuple[int, int] = (1, 1)
 
 
