@@ -58,8 +58,7 @@ def readouts(grid: Grid, logits: torch.Tensor) -> dict[str, torch.Tensor]:
     at = units[logits.argmax(1)]
 
     def window(w: int) -> tuple[torch.Tensor, torch.Tensor]:
-        # +-w whole cells (and yaw steps), as the head's window: w x the phases in grid steps.
-        steps = torch.tensor([w * grid.phase_rows, w * grid.phase_cols, w], dtype=torch.float64)
+        steps = torch.tensor(grid.window_steps(w), dtype=torch.float64)  # as the head's window
         near = (torch.abs(units[None] - at[:, None]) <= steps + 0.5).all(-1).double()
         pw = p * near
         return (pw @ coords) / pw.sum(1, keepdim=True), pw.sum(1, keepdim=True)

@@ -100,6 +100,11 @@ class Grid(NamedTuple):
         """One grid step per axis (m, m, rad)."""
         return (self.cell_m / self.phase_rows, self.cell_m / self.phase_cols, self.yaw_step_rad)
 
+    def window_steps(self, cells: int) -> tuple[int, int, int]:
+        """+-``cells`` whole cells (and yaw steps) in grid steps per axis: the readout's window
+        covers the same metres whatever the phases."""
+        return (cells * self.phase_rows, cells * self.phase_cols, cells)
+
     def phase_offsets(self) -> list[tuple[float, float]]:
         """(x m, y m) of each phase, x-major: the map of phase d is splatted at ``p + d``."""
         sx, sy, _ = self.steps()
@@ -209,8 +214,6 @@ class MapSplat(nn.Module):
         not_point = 1.0 - hot[4]
         ends_w = torch.cat([v[..., 6] * mask * not_point, v[..., 7] * mask * not_point], 1).unsqueeze(-1)
         ends = self._splat(torch.cat([sx, ex], 1), torch.cat([sy, ey], 1), ends_w)
-        if len(self.offsets) == 1:
-            return torch.cat([lines, ends], 1)
         # Phase-major channels: each phase's four line channels, then its ends channel.
         p = len(self.offsets)
         lines = lines.reshape(bsz, p, 4, self.rows, self.cols)
@@ -335,12 +338,8 @@ class MatchingHead(nn.Module):
         super().__init__()
         mc, self.grid = cfg.matching, Grid.of(cfg)
         self.n = cfg.bev.rows * cfg.bev.cols
-        self.window = mc.window
-        # The window is +-``window`` whole cells (and yaw steps) whatever the phases: in grid
-        # steps, ``window`` x the phases along x and y.
-        self.register_buffer("window_steps", torch.tensor(
-            [mc.window * self.grid.phase_rows, mc.window * self.grid.phase_cols, mc.window], dtype=torch.float32),
-            persistent=False)
+        self.register_buffer("window_steps", torch.tensor(self.grid.window_steps(mc.window), dtype=torch.float32),
+                             persistent=False)
         self.splat = MapSplat(cfg)
         self.map_net = _conv_stack(RASTER_CHANNELS, mc.map_channels, mc.feat_dim, norm=False)
         self.bev_net = _conv_stack(bev_channels, mc.bev_channels, mc.feat_dim, norm=True)
