@@ -185,6 +185,13 @@ class AuxConfig:
     seg_classes: int = 7
 
 
+# The scope name of the matching head's map-branch end (its map features, the exported
+# node ``/matching/map_cut/...``): the manifest's head split (bevloc_model.manifest.head_split)
+# ends the map branch there, so that the correlation's unfold runs in the decoder, chunk by
+# chunk, instead of being held whole as the branch's output.
+MAP_CUT = "map_cut"
+
+
 @dataclass(frozen=True)
 class MatchingConfig:
     """The matching-volume pose head (:mod:`bevloc_model.network.matching`).

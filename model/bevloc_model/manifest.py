@@ -22,7 +22,7 @@ import numpy as np
 import onnx
 from safetensors.numpy import save_file
 
-from .config import ModelConfig, to_dict
+from .config import MAP_CUT, ModelConfig, to_dict
 from .digest import sha256
 from .ipm import MIN_DEPTH_M, IpmSpec
 from .map_encode import ATTRIBUTES, ATTRS, MAX_ELEMENTS, MAX_VECTORS
@@ -61,15 +61,22 @@ def head_split(path: Path) -> dict[str, list[str]]:
     on ``bev`` alone (the reduction CNN, the encoder, the decoder's key and value projections
     of the memory); the map branch is what depends on ``map`` or ``vector_mask`` and not on
     ``bev`` (the map encoder, the queries' positional code, the first decoder layer's
-    self-attention); the decoder is what depends on both. The cut tensors are the branches'
-    outputs that decoder nodes read, plus the graph inputs they read directly
-    (``element_mask``). The runtime runs the two branches on two cores, then the decoder."""
+    self-attention); the decoder is what depends on both, and, in a matching head, its map
+    cut (``config.MAP_CUT``) and all after it, so that its map branch ends at the map features.
+    The cut tensors are the branches' outputs that decoder nodes read, plus the graph inputs
+    they read directly (``element_mask``). The runtime runs the two branches on two cores,
+    then the decoder."""
     g = onnx.load(str(path), load_external_data=False).graph
     init = {i.name for i in g.initializer}
     deps: dict[str, frozenset[str]] = {i.name: frozenset({i.name}) for i in g.input if i.name not in init}
     graph_inputs = set(deps)
     for n in g.node:  # ONNX nodes are stored in topological order
         d = frozenset().union(*(deps.get(i, frozenset()) for i in n.input))
+        if f"/{MAP_CUT}/" in n.name and d:  # not its shape constants
+            # The matching head's map cut (and so all after it) is the decoder's: the map
+            # branch ends at the map features, and the large unfold of the correlation runs in
+            # the decoder chunk by chunk instead of being held whole as the branch's output.
+            d = d | HEAD_BEV_SIDE
         for o in n.output:
             deps[o] = d
     if not HEAD_BEV_SIDE <= graph_inputs or not HEAD_MAP_SIDE <= graph_inputs:

@@ -142,6 +142,10 @@ def test_an_ipm_model_exports_with_parity(tmp_path: Path, edge_cfg, synth_data: 
     assert (man["warp"]["topview_rows"], man["warp"]["topview_cols"]) == (16, 40)
     assert man["feature_map"]["shape"] == [1, 48 + 32, 16, 40]
     assert man["files"]["view"]["outputs"][0]["shape"] == [1, 6 * 16 * 40, 80]
+    # The map branch ends at the map features (the map cut), so the runtime holds them, not the
+    # correlation's unfold of them into every shift (45x larger), as the branch's output.
+    assert "/matching/map_net/map_net.2/Conv_output_0" in man["head_split"]["map_outputs"]
+    assert not any("map_cut" in t for t in man["head_split"]["decoder_inputs"])
     gold = load_file(str(out / "f32" / "golden.safetensors"))
     for s in range(gold["images"].shape[0]):
         t = ipm_tables_numpy(gold["vehicle_from_camera"][s], gold["intrinsics"][s], IpmSpec.from_model(cfg))

@@ -49,7 +49,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from ..config import ModelConfig
+from ..config import MAP_CUT, ModelConfig
 
 RASTER_CHANNELS = 5  # boundary, divider, stop line + crossing, pole, real line ends
 # Map tensor attributes (runtime/map-core/src/encode.rs): 0..3 start/end x, y normalised to the
@@ -300,6 +300,24 @@ def unfold_index(cfg: ModelConfig) -> torch.Tensor:
     return (rows * cols_ext + cols).reshape(-1).int()
 
 
+# The exported correlation unfolds the map features into every shift ([B, phases, D * N, S]:
+# 20.7 MB for two phases) and MatMul packs that operand again: done in this many chunks of
+# BEV cells, each chunk's unfold is freed before the next (tract drops a value after its last
+# use), so the step's peak memory holds one chunk, not the whole unfold.
+SCORE_CHUNKS = 8
+class MapCut(nn.Module):
+    """The map features, flattened for the unfold: [B * phases, D, rows, cols] -> [B, phases,
+    D, rows * cols]. A module of its own so that its ONNX nodes are named ``/matching/map_cut/``:
+    the head split starts the decoder there, and the map branch's output is its input."""
+
+    def __init__(self, phases: int) -> None:
+        super().__init__()
+        self.phases = phases
+
+    def forward(self, f: torch.Tensor) -> torch.Tensor:
+        return f.reshape(f.shape[0] // self.phases, self.phases, f.shape[1], -1)
+
+
 def _conv_stack(cin: int, widths: tuple[int, ...], cout: int, norm: bool) -> nn.Sequential:
     layers: list[nn.Module] = []
     for w in widths:
@@ -310,6 +328,12 @@ def _conv_stack(cin: int, widths: tuple[int, ...], cout: int, norm: bool) -> nn.
         cin = w
     layers.append(nn.Conv2d(cin, cout, 1))  # signed features: no activation
     return nn.Sequential(*layers)
+
+
+def _chunks(n: int, parts: int) -> list[tuple[int, int]]:
+    """[0, n) cut into ``parts`` contiguous ranges of nearly equal length."""
+    edges = [round(i * n / parts) for i in range(parts + 1)]
+    return [(a, b) for a, b in zip(edges, edges[1:]) if b > a]
 
 
 class MatchingOutput(NamedTuple):
@@ -343,6 +367,7 @@ class MatchingHead(nn.Module):
             persistent=False)
         self.splat = MapSplat(cfg)
         self.map_net = _conv_stack(RASTER_CHANNELS, mc.map_channels, mc.feat_dim, norm=False)
+        setattr(self, MAP_CUT, MapCut(self.grid.phases))
         self.bev_net = _conv_stack(bev_channels, mc.bev_channels, mc.feat_dim, norm=True)
         idx, w = rotation_taps(cfg)
         self.register_buffer("rot_index", idx, persistent=False)
@@ -378,7 +403,7 @@ class MatchingHead(nn.Module):
         bsz, p = r.shape[0], self.grid.phases
         f = self.map_net(r.reshape(bsz * p, RASTER_CHANNELS, r.shape[2], r.shape[3]))
         if self.export_form:
-            return f.reshape(bsz, p, f.shape[1], -1)
+            return getattr(self, MAP_CUT)(f)
         return f.reshape(bsz, p, f.shape[1], f.shape[2], f.shape[3])
 
     def bev_features(self, bev: torch.Tensor) -> torch.Tensor:
@@ -405,9 +430,14 @@ class MatchingHead(nn.Module):
         if not self.export_form:
             return self._scores_fft(rotated, mapf)
         bsz, p, d = mapf.shape[0], mapf.shape[1], mapf.shape[2]
-        s = self.grid.shifts
-        unf = torch.index_select(mapf, 3, self.unfold).reshape(bsz, p, d * self.n, s)
-        sc = torch.matmul(rotated.unsqueeze(1), unf)  # [B, phases, K, S]
+        s, k = self.grid.shifts, rotated.shape[1]
+        rot = rotated.reshape(bsz, 1, k, d, self.n)
+        sc = torch.zeros((), dtype=rotated.dtype, device=rotated.device)
+        for n0, n1 in _chunks(self.n, SCORE_CHUNKS):
+            # The unfold index is n-major: cells n0..n1 are its entries n0 * S .. n1 * S.
+            unf = torch.index_select(mapf, 3, self.unfold[n0 * s : n1 * s]).reshape(bsz, p, d * (n1 - n0), s)
+            a = rot[..., n0:n1].reshape(bsz, 1, k, d * (n1 - n0))
+            sc = sc + torch.matmul(a, unf)  # [B, phases, K, S]
         return sc.reshape(bsz, -1) * (torch.exp(self.log_temperature) * self.norm)
 
     def _scores_fft(self, rotated: torch.Tensor, mapf: torch.Tensor) -> torch.Tensor:
