@@ -10,7 +10,7 @@ then trains on fresh deviations at a fraction of the cost of the whole network.
         --out data/towns-train.bev [--limit N] [--threads 2]
 
 writes ``<out>/bev.f16`` (float16 [count, C, rows, cols], row-major) and ``<out>/meta.json``
-(bundle hash, dataset, shape, count done). Resumable: rerunning continues after the last
+(the front end's file hashes, dataset, shape, count done). Resumable: rerunning continues after the last
 finished block. Needs numpy and onnxruntime only.
 """
 
@@ -31,6 +31,7 @@ from .shard_reader import DatasetReader
 from .view_tables import view_spec, view_tables
 
 BLOCK = 64  # samples between progress saves
+FRONT_END_FILES = ("trunk", "view")  # the bundle files that make the BEV grid
 
 
 class BevCache:
@@ -57,7 +58,9 @@ def build(bundle: Path, data: Path, out: Path, limit: int | None, threads: int) 
     reader = DatasetReader(data, mode="auto")
     count = len(reader) if limit is None else min(limit, len(reader))
     shape = (count, int(pair.manifest["feature_map"]["shape"][1]), cfg.bev.rows, cfg.bev.cols)
-    meta = {"bundle": str(bundle), "bundle_sha256": {k: v["sha256"] for k, v in pair.manifest["files"].items()},
+    # The grids come from the trunk and the view alone: a head-only ship leaves the cache valid.
+    front = {k: v["sha256"] for k, v in pair.manifest["files"].items() if k in FRONT_END_FILES}
+    meta = {"bundle": str(bundle), "front_end_sha256": front,
             "data": str(data), "shape": list(shape), "done": 0}
 
     def row(i: int) -> np.ndarray:
@@ -65,7 +68,7 @@ def build(bundle: Path, data: Path, out: Path, limit: int | None, threads: int) 
         tables = view_tables(spec, rig["vehicle_from_camera"], rig["intrinsics"])
         return pair.bev(pair.features(reader.images(i)), tables)[0]
 
-    fill(out, meta, "bundle_sha256", row)
+    fill(out, meta, "front_end_sha256", row)
     return 0
 
 
