@@ -496,6 +496,17 @@ impl Localizer {
                 encoded.vectors_written - map_unread
             );
         }
+        // The encoder's fixed capacity (MAX_ELEMENTS slots of MAX_VECTORS) may cut a dense
+        // map (lower tiers first): the model did not see it all, and the frame says so.
+        let map_cut = encoded.elements_dropped > 0 || encoded.vectors_dropped > 0;
+        if map_cut {
+            log::warn!(
+                "map: {} elements in range, {} left out and {} vectors cut by the encoder's capacity: frame degraded",
+                encoded.elements_in,
+                encoded.elements_dropped,
+                encoded.vectors_dropped
+            );
+        }
         let map_ms = t_map.elapsed().as_secs_f64() * 1e3;
         let p0 = pose2(initial);
         let mut latency = Latency {
@@ -563,7 +574,7 @@ impl Localizer {
         let delta = d.map(f64::from);
         let sigma = self.head.sigma().map(|s| s.map(f64::from));
         let refined = pose2(&refine(initial, delta));
-        let status = if missing.is_empty() && !set.unsynchronized && map_unread == 0 {
+        let status = if missing.is_empty() && !set.unsynchronized && map_unread == 0 && !map_cut {
             Status::Ok
         } else {
             Status::Degraded

@@ -3,10 +3,13 @@
 mod common;
 
 use bevloc_capture::{FrameSet, FrameSource, PixelFormat, StreamSpec};
+use bevloc_core::MAP_ELEMENTS;
+use bevloc_map::{DashPhase, ElementClass, MapElement, Shape};
 use bevloc_runtime::{
     CameraFault, CameraFaultAt, Localizer, LocalizerOptions, Pose2, SetupError, Status, StepError,
 };
 use common::*;
+use nalgebra::Point2;
 
 #[test]
 fn the_same_inputs_give_the_same_bits_across_runs_and_thread_counts() {
@@ -102,6 +105,40 @@ fn a_map_denser_than_the_head_reads_degrades_the_frame() {
         .step(&sets[0], init)
         .unwrap();
     assert_eq!(est.status, Status::Degraded);
+    assert!(est.missing_cameras.is_empty());
+}
+
+#[test]
+fn a_map_denser_than_the_encoder_holds_degrades_the_frame() {
+    let (map, rig, b) = (map(), rig(), bundle("f32"));
+    let (src, sets) = sets(&map, &rig, 1);
+    let init = sets[0].initial.unwrap();
+    // 48 poles around the initial pose, beside what the map already has there: more elements
+    // than the encoder's MAX_ELEMENTS slots.
+    let mut dense = map.clone();
+    for k in 0..48 {
+        let (dx, dy) = (-12.0 + (k % 8) as f64 * 3.0, -9.0 + (k / 8) as f64 * 3.0);
+        dense.elements.push(MapElement {
+            id: 9_000_000 + k,
+            class: ElementClass::Pole,
+            shape: Shape::Point,
+            parts: vec![vec![Point2::new(init.x_m + dx, init.y_m + dy)]],
+            ends_are_real: true,
+            dash: DashPhase::Solid,
+            boundary: None,
+            width_m: 0.3,
+            height_m: 3.0,
+        });
+    }
+    let est = localizer(&b, &rig, &dense, &src, 1)
+        .step(&sets[0], init)
+        .unwrap();
+    assert!(
+        est.map_elements as usize > MAP_ELEMENTS,
+        "{}",
+        est.map_elements
+    );
+    assert_eq!(est.status, Status::Degraded, "{est:?}");
     assert!(est.missing_cameras.is_empty());
 }
 
