@@ -7,7 +7,8 @@ pub enum Status {
     /// Every camera delivered and enough map elements were in range.
     Ok,
     /// Refined, but with cameras missing, bad frames, an unsynchronized set, or a map denser
-    /// than the model reads (the encoder's slots or the head's splat capacity).
+    /// than the model reads (a longitudinal cue left out of the encoder's slots, or more
+    /// vectors than the head's splat capacity).
     Degraded,
     /// Too few map elements in range: the initial pose is passed through, flagged.
     Unconstrained,

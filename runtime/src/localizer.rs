@@ -19,7 +19,7 @@ use bevloc_core::ErrorKind;
 use bevloc_infer::{
     Bundle, HeadRunner, HeadTables, InferError, Manifest, TValue, TrunkRunner, ViewKind,
 };
-use bevloc_map_core::encode::{DATA_SHAPE, ELEMENT_MASK_SHAPE, VECTOR_MASK_SHAPE};
+use bevloc_map_core::encode::{DATA_SHAPE, ELEMENT_MASK_SHAPE, MAX_ELEMENTS, VECTOR_MASK_SHAPE};
 use bevloc_map_core::{
     BevRange, CompiledMap, HdMap, LocalMap, MapTensorMut, QueryError, encode_into,
 };
@@ -496,12 +496,23 @@ impl Localizer {
                 encoded.vectors_written - map_unread
             );
         }
-        // The encoder's fixed capacity (MAX_ELEMENTS slots of MAX_VECTORS) may cut a dense
-        // map (lower tiers first): the model did not see it all, and the frame says so.
-        let map_cut = encoded.elements_dropped > 0 || encoded.vectors_dropped > 0;
-        if map_cut {
+        // The encoder's fixed capacity (MAX_ELEMENTS slots of MAX_VECTORS) keeps the
+        // longitudinal cues first and then the nearest elements: a dense city often has a
+        // few far boundaries or dividers more than the slots (the paper's cap), which the frame
+        // does not need. A cue left out is evidence lost: the frame says so.
+        let cues_lost = encoded
+            .cue_elements_in
+            .saturating_sub(encoded.cue_elements_written);
+        if cues_lost > 0 {
             log::warn!(
-                "map: {} elements in range, {} left out and {} vectors cut by the encoder's capacity: frame degraded",
+                "map: {} of {} longitudinal-cue elements in range left out by the encoder's {} slots: frame degraded",
+                cues_lost,
+                encoded.cue_elements_in,
+                MAX_ELEMENTS
+            );
+        } else if encoded.elements_dropped > 0 || encoded.vectors_dropped > 0 {
+            log::debug!(
+                "map: {} elements in range, the {} farthest left out and {} vectors cut by the encoder's slots",
                 encoded.elements_in,
                 encoded.elements_dropped,
                 encoded.vectors_dropped
@@ -574,11 +585,12 @@ impl Localizer {
         let delta = d.map(f64::from);
         let sigma = self.head.sigma().map(|s| s.map(f64::from));
         let refined = pose2(&refine(initial, delta));
-        let status = if missing.is_empty() && !set.unsynchronized && map_unread == 0 && !map_cut {
-            Status::Ok
-        } else {
-            Status::Degraded
-        };
+        let status =
+            if missing.is_empty() && !set.unsynchronized && map_unread == 0 && cues_lost == 0 {
+                Status::Ok
+            } else {
+                Status::Degraded
+            };
         latency.total_ms = t_start.elapsed().as_secs_f64() * 1e3;
         Ok(PoseEstimate {
             stamp_ns: set.stamp_ns,

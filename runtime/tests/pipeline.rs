@@ -109,12 +109,12 @@ fn a_map_denser_than_the_head_reads_degrades_the_frame() {
 }
 
 #[test]
-fn a_map_denser_than_the_encoder_holds_degrades_the_frame() {
+fn cues_left_out_by_the_encoder_degrade_the_frame() {
     let (map, rig, b) = (map(), rig(), bundle("f32"));
     let (src, sets) = sets(&map, &rig, 1);
     let init = sets[0].initial.unwrap();
-    // 48 poles around the initial pose, beside what the map already has there: more elements
-    // than the encoder's MAX_ELEMENTS slots.
+    // 48 poles (longitudinal cues) around the initial pose, beside what the map already has
+    // there: more cue elements than the encoder's MAX_ELEMENTS slots.
     let mut dense = map.clone();
     for k in 0..48 {
         let (dx, dy) = (-12.0 + (k % 8) as f64 * 3.0, -9.0 + (k / 8) as f64 * 3.0);
