@@ -1,7 +1,8 @@
 """Re-validate a matching checkpoint and re-fit its sigma calibration on held-out towns.
 
     python -m bevloc_model.calibrate --checkpoint model/checkpoints/matching.pt \
-        --val data/towns-val [--val-bev data/towns-val.ipm] --out runs/calibrated.pt
+        --val data/towns-val [--val-bev data/towns-val.ipm] [--set matching.window=2] \
+        --out runs/calibrated.pt
 
 Without ``--val-bev`` an IPM checkpoint's BEV is computed from the images with its own trunk
 (the only way for one whose trunk trained end to end); a given IPM cache is checked against
@@ -11,12 +12,15 @@ For a checkpoint whose weights stay but whose readout changed (the blend of the 
 and the full mean, :meth:`MatchingHead.readout`): the held-out figures (``val``, also the
 resumable ``train_state.best``, so a resumed run compares like with like) and the per-axis
 sigma scale are measured again with the current code, on the same pairs as training's
-validation (key 0 of the first ``--val-max`` samples). The weights are not touched.
+validation (key 0 of the first ``--val-max`` samples). The weights are not touched; ``--set``
+changes the config where the weights allow it (the readout's ``matching.window``), and the
+saved checkpoint carries the changed config.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import sys
 from pathlib import Path
 
@@ -24,7 +28,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from .checkpoint import load_checkpoint, save_atomic
-from .config import model_config_from_dict
+from .config import ConfigError, apply_overrides, model_config_from_dict, parse_overrides
 from .network import build_model
 from .ipm import IpmSpec
 from .train_head import MapPairs, _fp16_payload, calibrate_sigma, check_cache_trunk, summarize
@@ -39,10 +43,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--val-max", type=int, default=1000, help="pairs (the trainer's default)")
     ap.add_argument("--seed", type=int, default=7, help="the trainer's seed (deviation draws)")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--set", action="append", default=[],
+                    help="model config override the weights allow, e.g. matching.window=2 (the readout)")
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     ck = load_checkpoint(a.checkpoint)
-    cfg = model_config_from_dict(dict(ck["model_config"]), f"{a.checkpoint}:model_config")
+    mc = copy.deepcopy(dict(ck["model_config"]))
+    try:
+        apply_overrides(mc, parse_overrides(a.set))
+        cfg = model_config_from_dict(mc, f"{a.checkpoint}:model_config")
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     if cfg.pose_head != "matching":
         print(f"error: {a.checkpoint}: pose_head is {cfg.pose_head!r}; sigma calibration needs the matching head",
               file=sys.stderr)

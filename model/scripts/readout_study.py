@@ -65,9 +65,12 @@ def readouts(grid: Grid, logits: torch.Tensor) -> dict[str, torch.Tensor]:
 
     full = p @ coords
     win1, mass1 = window(1)
-    out = {"window 0 (the peak cell)": window(0)[0], "window 1 (the exported form)": win1,
-           "window 2": window(2)[0], "full posterior mean": full,
-           "blend: mass(window 1) * window 1 + rest * full mean": mass1 * win1 + (1 - mass1) * full}
+    win2, mass2 = window(2)
+    out = {"window 0 (the peak cell)": window(0)[0], "window 1": win1,
+           "window 2": win2, "full posterior mean": full,
+           "blend: mass(window 1) * window 1 + rest * full mean (the exported form, window = 1)":
+               mass1 * win1 + (1 - mass1) * full,
+           "blend: mass(window 2) * window 2 + rest * full mean": mass2 * win2 + (1 - mass2) * full}
     return out
 
 
