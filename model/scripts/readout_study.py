@@ -68,8 +68,8 @@ def readouts(grid: Grid, logits: torch.Tensor) -> dict[str, torch.Tensor]:
     win2, mass2 = window(2)
     out = {"window 0 (the peak cell)": window(0)[0], "window 1": win1,
            "window 2": win2, "full posterior mean": full,
-           "blend: mass(window 1) * window 1 + rest * full mean (the exported form, window = 1)":
-               mass1 * win1 + (1 - mass1) * full,
+           # The exported form is the blend with the checkpoint's matching.window (1 or 2).
+           "blend: mass(window 1) * window 1 + rest * full mean": mass1 * win1 + (1 - mass1) * full,
            "blend: mass(window 2) * window 2 + rest * full mean": mass2 * win2 + (1 - mass2) * full}
     return out
 

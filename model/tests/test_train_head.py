@@ -102,6 +102,16 @@ def test_trains_checkpoints_calibrates_and_resumes(tmp_path: Path) -> None:
     assert torch.equal(rc["model"]["head.matching.map_net.0.weight"], best["model"]["head.matching.map_net.0.weight"])
     assert rc["sigma_calibration"]["pairs"] == 4 and rc["train_state"]["best"] == rc["val"]
     assert rc["val"]["n"] == 4
+    # A readout change the weights allow (--set): the saved config carries it, the weights stay;
+    # one they do not (a field that is not the config's) is refused.
+    wide = tmp_path / "wide.pt"
+    assert calibrate(["--checkpoint", str(out / "best.pt"), "--val", str(data), "--val-bev", str(cache),
+                      "--out", str(wide), "--val-max", "4", "--set", "matching.window=3"]) == 0
+    rw = load_checkpoint(wide)
+    assert rw["model_config"]["matching"]["window"] == 3 != best["model_config"]["matching"]["window"]
+    assert torch.equal(rw["model"]["head.matching.map_net.0.weight"], best["model"]["head.matching.map_net.0.weight"])
+    assert calibrate(["--checkpoint", str(out / "best.pt"), "--val", str(data), "--val-bev", str(cache),
+                      "--out", str(tmp_path / "bad.pt"), "--val-max", "4", "--set", "matching.no_such=1"]) == 2
 
 
 def test_sigma_scale_gives_one_sigma_coverage_with_and_without_a_cue() -> None:
