@@ -20,7 +20,6 @@ saved checkpoint carries the changed config.
 from __future__ import annotations
 
 import argparse
-import copy
 import sys
 from pathlib import Path
 
@@ -28,7 +27,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from .checkpoint import load_checkpoint, save_atomic
-from .config import ConfigError, apply_overrides, model_config_from_dict, parse_overrides
+from .config import ConfigError, model_config_from_dict, parse_overrides
 from .network import build_model
 from .ipm import IpmSpec
 from .train_head import MapPairs, _fp16_payload, calibrate_sigma, check_cache_trunk, summarize
@@ -48,10 +47,8 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
     ck = load_checkpoint(a.checkpoint)
-    mc = copy.deepcopy(dict(ck["model_config"]))
     try:
-        apply_overrides(mc, parse_overrides(a.set))
-        cfg = model_config_from_dict(mc, f"{a.checkpoint}:model_config")
+        cfg = model_config_from_dict(dict(ck["model_config"]), f"{a.checkpoint}:model_config", parse_overrides(a.set))
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

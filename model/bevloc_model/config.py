@@ -18,6 +18,7 @@ validation, so the ablations of the paper are one flag each.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import tomllib
@@ -444,8 +445,13 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: invalid TOML ({e})") from None
 
 
-def model_config_from_dict(data: dict[str, Any], source: str = "<dict>") -> ModelConfig:
-    """Builds and validates a :class:`ModelConfig` from a plain dict (e.g. from a checkpoint)."""
+def model_config_from_dict(data: dict[str, Any], source: str = "<dict>",
+                           overrides: list[tuple[str, Any]] | None = None) -> ModelConfig:
+    """Builds and validates a :class:`ModelConfig` from a plain dict (e.g. from a checkpoint),
+    with :func:`parse_overrides`' ``overrides`` set on a copy of it (``data`` is not changed)."""
+    if overrides:
+        data = copy.deepcopy(data)
+        apply_overrides(data, overrides)
     try:
         cfg = _build(ModelConfig, data, "")
     except ConfigError as e:
@@ -457,10 +463,7 @@ def model_config_from_dict(data: dict[str, Any], source: str = "<dict>") -> Mode
 def load_model_config(path: str | Path, overrides: list[tuple[str, Any]] | None = None) -> ModelConfig:
     """Reads a model config TOML; unknown keys and wrong types are :class:`ConfigError`."""
     path = Path(path)
-    data = _read_toml(path)
-    for key, value in overrides or []:
-        _set_dotted(data, key, value)
-    return model_config_from_dict(data, str(path))
+    return model_config_from_dict(_read_toml(path), str(path), overrides)
 
 
 def load_train_config(

@@ -45,7 +45,7 @@ from torch.utils.data import DataLoader, Dataset
 from .bev_cache import BevCache
 from .checkpoint import load_checkpoint, save_atomic
 from .ipm import IpmSpec, ipm_tables_numpy
-from .config import (ConfigError, LossConfig, ModelConfig, apply_overrides, model_config_from_dict, parse_overrides,
+from .config import (ConfigError, LossConfig, ModelConfig, model_config_from_dict, parse_overrides,
                      to_dict)
 from .loss import pose_loss
 from .network import BevLocator, build_model
@@ -486,8 +486,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.view is not None and not a.resume:
         mc["view"] = a.view
     try:
-        apply_overrides(mc, parse_overrides(a.set))
-        cfg: ModelConfig = model_config_from_dict(mc, f"{src}:model_config")
+        cfg: ModelConfig = model_config_from_dict(mc, f"{src}:model_config", parse_overrides(a.set))
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

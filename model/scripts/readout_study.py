@@ -12,13 +12,12 @@ Used to choose the readout on validation data before anything is measured on Tok
 from __future__ import annotations
 
 import argparse
-import copy
 from collections.abc import Callable
 
 import torch
 from torch.utils.data import DataLoader
 
-from bevloc_model.config import apply_overrides, model_config_from_dict, parse_overrides
+from bevloc_model.config import model_config_from_dict, parse_overrides
 from bevloc_model.network.matching import Grid
 from bevloc_model.network.model import build_model
 from bevloc_model.train_head import MapPairs
@@ -30,9 +29,7 @@ def logits_of(checkpoint: str, data: str, bev: str, overrides: list[str] | None 
     sample; ``overrides`` (``--set``) change the head's config where the weights allow it (the
     hypothesis grid: ``matching.shift_phases``, ``matching.yaw_steps``)."""
     ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    mc = copy.deepcopy(dict(ck["model_config"]))
-    apply_overrides(mc, parse_overrides(overrides))
-    cfg = model_config_from_dict(mc, f"{checkpoint}:model_config")
+    cfg = model_config_from_dict(dict(ck["model_config"]), f"{checkpoint}:model_config", parse_overrides(overrides))
     model = build_model(cfg)
     model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ck["model"].items()}, strict=False)
     model.eval()

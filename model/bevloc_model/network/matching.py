@@ -308,6 +308,8 @@ def unfold_index(cfg: ModelConfig) -> torch.Tensor:
 # BEV cells, each chunk's unfold is freed before the next (tract drops a value after its last
 # use), so the step's peak memory holds one chunk, not the whole unfold.
 SCORE_CHUNKS = 8
+
+
 class MapCut(nn.Module):
     """The map features, flattened for the unfold: [B * phases, D, rows, cols] -> [B, phases,
     D, rows * cols]. A module of its own so that its ONNX nodes are named ``/matching/map_cut/``:
