@@ -120,12 +120,13 @@ class JoinedPairs(Dataset[dict[str, torch.Tensor]]):
     """Several end-to-end training sets as one: index ``i`` is sample ``i`` of the first set,
     then of the next (``sample_index`` stays the set's own). Set ``p`` draws its deviations
     from seed ``seed + 1000 p``, so equal indices of two sets do not share a deviation.
-    End to end only: a BEV cache may still be growing, which would move every later set's
-    indices."""
+    Each set's count is fixed here: a BEV cache still growing would move every later set's
+    indices, so its samples cached after this point are not drawn (a growing cache trains
+    alone, ``FreshPairs`` reading its count each epoch)."""
 
     def __init__(self, parts: list[MapPairs]) -> None:
-        if not parts or any(p.cache is not None for p in parts):
-            raise ValueError("joined training sets need one or more end-to-end (image) sets")
+        if not parts:
+            raise ValueError("joined training sets need one or more sets")
         self.parts = parts
         self.starts = np.cumsum([0] + [p.count for p in parts])
         self.count = int(self.starts[-1])
@@ -144,12 +145,16 @@ class JoinedPairs(Dataset[dict[str, torch.Tensor]]):
         return self.parts[part][(i - int(self.starts[part]), key)]
 
 
-def training_pairs(folders: list[str], bev: str | None, seed: int, limit: int | None,
+def training_pairs(folders: list[str], bevs: list[str] | None, seed: int, limit: int | None,
                    ipm: IpmSpec | None) -> MapPairs | JoinedPairs:
-    """One training set, or several joined (end to end; ``limit`` applies to each)."""
+    """One training set, or several joined (``limit`` applies to each); ``bevs``: one BEV
+    cache per folder, or None end to end."""
+    if bevs is not None and len(bevs) != len(folders):
+        raise ValueError(f"{len(folders)} training sets and {len(bevs)} BEV caches: give one cache per set")
+    caches: list[str | None] = list(bevs) if bevs is not None else [None] * len(folders)
     if len(folders) == 1:
-        return MapPairs(folders[0], bev, seed, limit, ipm)
-    return JoinedPairs([MapPairs(f, None, seed + 1000 * k, limit, ipm) for k, f in enumerate(folders)])
+        return MapPairs(folders[0], caches[0], seed, limit, ipm)
+    return JoinedPairs([MapPairs(f, c, seed + 1000 * k, limit, ipm) for k, (f, c) in enumerate(zip(folders, caches))])
 
 
 class FreshPairs(torch.utils.data.Sampler[tuple[int, int]]):
@@ -430,9 +435,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="model config override of a fresh head, e.g. matching.feat_dim=16 (not with --resume: "
                          "the checkpoint's config fixes its weights' shapes)")
     ap.add_argument("--train", required=True, nargs="+",
-                    help="training set folder; several (end to end) train as one set, e.g. the towns of "
-                         "two seeds, so a resumed run adds data instead of replacing it")
-    ap.add_argument("--train-bev", help="the training set's BEV cache (not with --end-to-end)")
+                    help="training set folder; several train as one set, e.g. the towns of two seeds, "
+                         "so a resumed run adds data instead of replacing it")
+    ap.add_argument("--train-bev", nargs="+",
+                    help="the training sets' BEV caches, one per --train folder in its order (not with --end-to-end)")
     ap.add_argument("--val", required=True)
     ap.add_argument("--val-bev", help="the validation set's BEV cache (not with --end-to-end)")
     ap.add_argument("--end-to-end", action="store_true",
@@ -461,8 +467,9 @@ def main(argv: list[str] | None = None) -> int:
     if not a.end_to_end and (a.train_bev is None or a.val_bev is None):
         print("error: give --train-bev and --val-bev (the BEV caches), or --end-to-end", file=sys.stderr)
         return 2
-    if not a.end_to_end and len(a.train) > 1:
-        print("error: several --train folders train end to end only (--end-to-end)", file=sys.stderr)
+    if not a.end_to_end and len(a.train_bev) != len(a.train):
+        print(f"error: {len(a.train)} --train folders and {len(a.train_bev)} --train-bev caches: "
+              "give one cache per folder, in the same order", file=sys.stderr)
         return 2
     t_start = time.time()
     torch.set_num_threads(a.threads)
@@ -552,7 +559,7 @@ def main(argv: list[str] | None = None) -> int:
     val = MapPairs(a.val, None if a.end_to_end else a.val_bev, a.seed, None, spec)
     if not a.end_to_end and cfg.view == "ipm":
         try:
-            for d, c in ((a.train[0], a.train_bev), (a.val, a.val_bev)):
+            for d, c in (*zip(a.train, a.train_bev), (a.val, a.val_bev)):
                 check_cache_trunk(model, d, c, src)
         except ValueError as e:
             print(f"error: {e}", file=sys.stderr)

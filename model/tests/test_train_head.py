@@ -266,8 +266,9 @@ def test_the_closed_form_sigma_is_the_heads() -> None:
 
 @pytest.mark.skipif(not (BUNDLE / "manifest.json").exists(), reason="no shipped f32 bundle")
 def test_several_training_sets_train_as_one(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """--train A B (end to end): one set of both sets' samples, each indexed as its own, with
-    its own deviations; the checkpoint records both; head-only training refuses two."""
+    """--train A B: one set of both sets' samples, each indexed as its own, with its own
+    deviations, end to end or (one BEV cache per set) head only; the checkpoint records both;
+    a cache count that does not match the sets' is refused."""
     from bevloc_model.import_onnx import import_bundle
     from bevloc_model.ipm import IpmSpec
     from bevloc_model.train_head import JoinedPairs, MapPairs, training_pairs
@@ -293,6 +294,18 @@ def test_several_training_sets_train_as_one(tmp_path: Path, capsys: pytest.Captu
     rec = load_checkpoint(out / "last.pt")["train_config"]
     assert [r["dir"] for r in rec["train"]] == [str(a), str(b)] and [r["samples_used"] for r in rec["train"]] == [4, 2]
     assert rec["data"]["train_dirs"] == [str(a), str(b)]
-    assert main(["--init", str(init), "--train", str(a), str(b), "--train-bev", "x", "--val-bev", "y",
+    cache_a, cache_b = _ipm_cache(init, a, tmp_path / "a.ipm"), _ipm_cache(init, b, tmp_path / "b.ipm")
+    cached = training_pairs([str(a), str(b)], [str(cache_a), str(cache_b)], 3, None, None)
+    assert isinstance(cached, JoinedPairs) and len(cached) == 6
+    own_b = MapPairs(b, cache_b, 3 + 1000)[(1, 0)]
+    got = cached[(5, 0)]
+    assert torch.equal(got["bev"], own_b["bev"]) and torch.equal(got["target"], own_b["target"])
+    assert not torch.equal(got["bev"], cached[(1, 0)]["bev"])  # sample 1 of A is not sample 1 of B
+    head_only = tmp_path / "head-only"
+    assert main(["--init", str(init), "--train", str(a), str(b), "--train-bev", str(cache_a), str(cache_b),
+                 "--val-bev", str(cache_a), "--out", str(head_only), *common]) == 0
+    rec = load_checkpoint(head_only / "last.pt")["train_config"]
+    assert [r["samples_used"] for r in rec["train"]] == [4, 2]
+    assert main(["--init", str(init), "--train", str(a), str(b), "--train-bev", str(cache_a), "--val-bev", "y",
                  "--out", str(tmp_path / "x"), *common]) == 2
-    assert "end to end only" in capsys.readouterr().err
+    assert "one cache per folder" in capsys.readouterr().err
