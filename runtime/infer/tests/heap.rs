@@ -98,9 +98,11 @@ fn the_heads_heap_is_flat_after_warm_up() {
         );
     }
     // Measured here (f32 bundle): the first run gives everything back, the second keeps 59.5
-    // MB (43.5 of it after the decoder: about its eight correlation chunks' unfolds) and the
-    // second two-thread run 12.2 MB more, held by tract until the runner is dropped; why it
-    // keeps them is not known yet (issue 17). From the sixth run the footprint must not grow.
+    // MB (43.5 of it after the decoder: its correlation chunks' packed operands) and the
+    // second two-thread run 12.2 MB more, until the runner is dropped. That is tract's kept
+    // packs: each pack node keeps its last packed operand to refill in place, up to
+    // TRACT_KEPT_PACK_BYTES (64 MiB) per session; with it at 0 nothing is kept. From the
+    // sixth run the footprint must not grow.
     let settled = kept[5];
     for (k, &v) in kept.iter().enumerate().skip(5) {
         assert!(
