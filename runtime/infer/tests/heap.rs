@@ -4,8 +4,9 @@
 //! --nocapture`): what the bundle, the golden sample and the runner hold, each run's peak
 //! above its start, and what tract keeps between runs.
 
+mod common;
+
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::path::Path;
 use std::sync::atomic::{AtomicI64, Ordering};
 
 use bevloc_infer::{Bundle, Golden, HeadRunner, HeadTables, TValue, TrunkRunner, Worker};
@@ -44,8 +45,7 @@ fn mb(bytes: i64) -> f64 {
 #[test]
 fn the_heads_heap_is_flat_after_warm_up() {
     let t0 = live();
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../model/artifacts/edge/f32");
-    let bundle = Bundle::open(&dir).unwrap();
+    let bundle = Bundle::open(&common::shipped()).unwrap();
     let t_bundle = live();
     let golden = Golden::open(&bundle).unwrap();
     let t_golden = live();

@@ -1,4 +1,6 @@
 //! Helpers shared by the bundle tests: the shipped f32 bundle and edited copies of it.
+// Each test binary that includes this module uses some of its helpers, not all.
+#![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
 
