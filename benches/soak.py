@@ -112,13 +112,16 @@ def write_long_index(rec: Path, sets: int) -> Path:
     return long_dir
 
 
-def run_soak(bevloc: Path, replay: Path, work: Path, sets: int, sample_every: int) -> tuple[list[dict[str, Any]], list[tuple[int, int]], float]:
-    """Runs the ECU binary; returns its records, (set, RSS KiB) samples and the wall time."""
+def run_soak(bevloc: Path, replay: Path, work: Path, sets: int, sample_every: int,
+             memory: list[str]) -> tuple[list[dict[str, Any]], list[tuple[int, int]], float, int]:
+    """Runs the ECU binary; returns its records, (set, RSS KiB) samples, the wall time and its
+    peak RSS in KiB (the kernel's high-water mark over the whole run, start-up included)."""
     profile = work / "soak.toml"
     profile.write_text(
         f'map = "{MAP}"\nrig = "{RIG}"\nmodel = "{MODEL}"\nthreads = 2\ncpus = [0, 1]\n'
         f'[source]\nkind = "replay"\ndir = "{replay}"\n'
         '[initial_pose]\nkind = "source"\n[output]\nsink = { kind = "stdout" }\n'
+        + ("[memory]\n" + "".join(f"{kv}\n" for kv in memory) if memory else "")
     )
     cmd = ["taskset", "-c", "0,1", str(bevloc), "run", "--config", str(profile)]
     started = time.monotonic()
@@ -132,10 +135,12 @@ def run_soak(bevloc: Path, replay: Path, work: Path, sets: int, sample_every: in
             samples.append((len(records), rss_kib(proc.pid)))
             if len(records) % (10 * sample_every) == 0:
                 print(f"  {len(records)}/{sets} sets, RSS {samples[-1][1] / 1024:.1f} MiB", flush=True)
-    rc = proc.wait()
+    # wait4, not wait: its rusage carries the peak RSS (taskset execs the binary in place).
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = rc = os.waitstatus_to_exitcode(status)
     if rc != 0:
         raise SystemExit(f"bevloc run exited {rc}; see {work / 'soak.log'}")
-    return records, samples, time.monotonic() - started
+    return records, samples, time.monotonic() - started, usage.ru_maxrss
 
 
 def main() -> int:
@@ -148,6 +153,9 @@ def main() -> int:
     ap.add_argument("--flat-after", type=int, default=200, help="set whose RSS later samples are held to")
     ap.add_argument("--rss-slack-mib", type=float, default=1.0)
     ap.add_argument("--sample-every", type=int, default=100)
+    ap.add_argument("--memory", action="append", default=[], metavar="KEY=VALUE",
+                    help='a key of the run profile\'s [memory] table, e.g. --memory \'heap = "system"\' '
+                         "--memory 'kept_pack_mib = 64' (board/README, profile keys); repeatable")
     args = ap.parse_args()
     target = ROOT / "target" / args.profile
     bevloc, host = target / "bevloc", target / "bevloc-host"
@@ -160,7 +168,7 @@ def main() -> int:
     rec = record_route(host, args.work)
     replay = write_long_index(rec, args.sets)
     print(f"soak: {args.sets} sets over {RECORDED_SETS} recorded ones, {bevloc}")
-    records, samples, wall_s = run_soak(bevloc, replay, args.work, args.sets, args.sample_every)
+    records, samples, wall_s, peak_kib = run_soak(bevloc, replay, args.work, args.sets, args.sample_every, args.memory)
 
     failures: list[str] = []
     numbers = [r["bevloc"]["set"] for r in records]
@@ -193,10 +201,11 @@ def main() -> int:
             f"at_set_{args.flat_after}": round(base / 1024, 1) if base else None,
             "max": round(max(k for _, k in samples) / 1024, 1),
             "growth_after_flat_mib": round(growth_mib, 2),
+            "peak": round(peak_kib / 1024, 1),
         },
         "step_ms": {"p50": p50, "p99": p99, "p99_over_p50": round(p99 / p50, 3)},
         "cpu": cpu_name(),
-        "command": f"python3 benches/soak.py --sets {args.sets}",
+        "command": f"python3 benches/soak.py --sets {args.sets}" + "".join(f" --memory '{kv}'" for kv in args.memory),
         "date": time.strftime("%Y-%m-%d"),
         "failures": failures,
     }

@@ -10,6 +10,7 @@ pub mod alloc_count;
 pub mod args;
 pub mod clock;
 pub mod exit;
+pub mod heap;
 pub mod inputs;
 pub mod machine;
 pub mod output;

@@ -9,6 +9,7 @@ use std::time::Duration;
 use bevloc_capture::PixelFormat;
 use serde::Deserialize;
 
+use crate::heap::HeapPolicy;
 use crate::inputs::BadInput;
 
 /// A board profile, checked.
@@ -27,7 +28,35 @@ pub struct Profile {
     pub source: SourceProfile,
     pub initial_pose: InitialPoseProfile,
     pub output: OutputProfile,
+    pub memory: MemoryProfile,
 }
+
+/// How the loop holds its memory (profile table `[memory]`; board/README, "Memory against
+/// step time").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MemoryProfile {
+    /// MiB of packed matmul operands each tract session keeps between steps
+    /// (`TRACT_KEPT_PACK_BYTES`; the environment variable still wins). tract's 64 by default;
+    /// 0 frees 44 MB of the decoder's, at no cost in step time on a pinned heap.
+    pub kept_pack_mib: u64,
+    /// The C allocator's policy after start-up (by default its own).
+    pub heap: HeapPolicy,
+}
+
+impl Default for MemoryProfile {
+    /// What the loop did before the table existed. The smaller footprint (`kept_pack_mib =
+    /// 0`, `heap = "pinned"`) is a profile's choice until a long soak has shown its held heap
+    /// flat (board/README, "Memory against step time").
+    fn default() -> Self {
+        MemoryProfile {
+            kept_pack_mib: 64,
+            heap: HeapPolicy::System,
+        }
+    }
+}
+
+/// Largest `memory.kept_pack_mib`: tract's own default is 64; beyond a few hundred is a typo.
+pub const MAX_KEPT_PACK_MIB: u64 = 1024;
 
 /// Where frames come from.
 #[derive(Debug, Clone)]
@@ -228,6 +257,43 @@ struct RawProfile {
     source: RawSource,
     initial_pose: Option<RawInitialPose>,
     output: Option<RawOutput>,
+    memory: Option<RawMemory>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum HeapKind {
+    Pinned,
+    System,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMemory {
+    kept_pack_mib: Option<u64>,
+    heap: Option<HeapKind>,
+}
+
+fn memory(file: &Path, r: Option<RawMemory>) -> anyhow::Result<MemoryProfile> {
+    let d = MemoryProfile::default();
+    let Some(r) = r else { return Ok(d) };
+    let kept_pack_mib = r.kept_pack_mib.unwrap_or(d.kept_pack_mib);
+    if kept_pack_mib > MAX_KEPT_PACK_MIB {
+        return Err(bad_key(
+            file,
+            "memory.kept_pack_mib",
+            format!("{kept_pack_mib} MiB is more than {MAX_KEPT_PACK_MIB}"),
+        ));
+    }
+    let heap = match r.heap {
+        None => d.heap,
+        Some(HeapKind::Pinned) => HeapPolicy::Pinned,
+        Some(HeapKind::System) => HeapPolicy::System,
+    };
+    Ok(MemoryProfile {
+        kept_pack_mib,
+        heap,
+    })
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -501,6 +567,7 @@ impl Profile {
             source: source(file, raw.source)?,
             initial_pose: initial_pose(file, raw.initial_pose)?,
             output: output(file, raw.output)?,
+            memory: memory(file, raw.memory)?,
         };
         let base = file.parent().unwrap_or(Path::new("."));
         for path in p.paths_mut() {
@@ -777,6 +844,35 @@ mod tests {
         assert!(matches!(p.output.sink, SinkProfile::Stdout));
         assert_eq!(p.output.frame_id, "map");
         assert!((p.output.initial_sigma.lateral_m - 0.577).abs() < 1e-3);
+    }
+
+    #[test]
+    fn memory_defaults_to_tracts_kept_packs_on_the_system_heap_and_bad_values_name_their_key() {
+        let sim = "[source]\nkind = \"sim\"\nframes = 3\nseed = 1\n";
+        assert_eq!(
+            parse(&format!("{HEAD}{sim}")).unwrap().memory,
+            MemoryProfile::default()
+        );
+        assert_eq!(MemoryProfile::default().kept_pack_mib, 64);
+        assert_eq!(MemoryProfile::default().heap, HeapPolicy::System);
+        let p = parse(&format!(
+            "{HEAD}{sim}[memory]\nkept_pack_mib = 0\nheap = \"pinned\"\n"
+        ))
+        .unwrap();
+        assert_eq!(p.memory.kept_pack_mib, 0);
+        assert_eq!(p.memory.heap, HeapPolicy::Pinned);
+        // Half the table takes the other half's default.
+        let p = parse(&format!("{HEAD}{sim}[memory]\nheap = \"pinned\"\n")).unwrap();
+        assert_eq!(p.memory.kept_pack_mib, 64);
+        let e = parse(&format!("{HEAD}{sim}[memory]\nkept_pack_mib = 4096\n")).unwrap_err();
+        assert!(e.contains("key `memory.kept_pack_mib`"), "{e}");
+        let e = parse(&format!("{HEAD}{sim}[memory]\nheap = \"jemalloc\"\n")).unwrap_err();
+        assert!(
+            e.contains("heap = \"jemalloc\"") && e.contains("unknown variant"),
+            "{e}"
+        );
+        let e = parse(&format!("{HEAD}{sim}[memory]\narenas = 1\n")).unwrap_err();
+        assert!(e.contains("arenas"), "{e}");
     }
 
     #[test]

@@ -63,12 +63,19 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
         println!("{}: ok", args.config.display());
         return Ok(());
     }
-    // Pinned before any thread starts: the lane worker inherits the mask.
+    // Pinned before any thread starts: the lane worker inherits the mask (and the heap's
+    // arenas are set before it allocates).
     crate::affinity::pin(&p.cpus)?;
+    crate::heap::prepare(p.memory.heap);
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, Arc::clone(&stop)).context("cannot handle signals")?;
     }
+    // Before any session runs: tract reads it when a session first runs on a thread.
+    bevloc_infer::kept_packs::set_kept_pack_bytes((p.memory.kept_pack_mib as usize) << 20)
+        .map_err(|e| {
+            anyhow::anyhow!("{}: key `memory.kept_pack_mib`: {e}", args.config.display())
+        })?;
     let (map, compiled) = load_maps(&p, &args.config, sim)?;
     let (rig, _) = load_rig(Some(&p.rig))?;
     let bundle = open_bundle(&p.model)?;
@@ -76,6 +83,7 @@ pub fn run(args: &RunArgs, sim: Option<&dyn SimSource>) -> anyhow::Result<()> {
     drop(map); // the source has what it needs; the loop queries the compiled map only
     let loc = localizer_compiled(&bundle, &rig, compiled, source.streams(), p.threads)?;
     drop(bundle); // the plans are in the localizer; the bundle's graphs are not needed
+    crate::heap::settle(p.memory.heap);
     let mut poses = InitialPoses::open(&p.initial_pose)?;
     let mut sink = RecordSink {
         output: &p.output,

@@ -169,6 +169,44 @@ fn a_compiled_map_file_localizes_like_the_lanelet2_map_it_came_from() {
     );
 }
 
+/// The `[memory]` table changes how the loop holds memory, not what it computes: the same
+/// poses bit for bit, and tract's packs made afresh each step without kept packs (more
+/// allocations per set: the knob reached tract).
+#[test]
+fn the_memory_table_changes_the_footprint_not_the_poses() {
+    let dir = tempfile::tempdir().unwrap();
+    let replay = record(dir.path(), 3);
+    let source = format!(
+        "[source]\nkind = \"replay\"\ndir = \"{}\"\n",
+        replay.display()
+    );
+    let default = profile(dir.path(), &source);
+    let run = |p: &Path| {
+        let out = bevloc(&["run", "--config", s(p)]);
+        let (stdout, stderr) = text(&out);
+        assert!(out.status.success(), "{stderr}");
+        stdout
+    };
+    let stdout_default = run(&default);
+    let body = std::fs::read_to_string(&default).unwrap()
+        + "\n[memory]\nkept_pack_mib = 0\nheap = \"pinned\"\n";
+    let lean = dir.path().join("lean.toml");
+    std::fs::write(&lean, body).unwrap();
+    let stdout_lean = run(&lean);
+    assert_eq!(poses(&stdout_lean), poses(&stdout_default));
+    assert_eq!(poses(&stdout_lean).len(), 3);
+    let last_allocs = |stdout: &str| {
+        let r: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+        r["bevloc"]["allocations"].as_u64().unwrap()
+    };
+    assert!(
+        last_allocs(&stdout_lean) > last_allocs(&stdout_default),
+        "{} allocations without kept packs, {} with",
+        last_allocs(&stdout_lean),
+        last_allocs(&stdout_default)
+    );
+}
+
 #[test]
 fn a_simulated_profile_is_refused_and_told_where_it_runs() {
     let dev = repo().join("board/profiles/x86_64-dev.toml");

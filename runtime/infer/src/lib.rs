@@ -16,6 +16,7 @@ pub mod engine;
 pub mod error;
 pub mod fusion;
 pub mod golden;
+pub mod kept_packs;
 pub mod manifest;
 pub mod profile;
 mod split;
