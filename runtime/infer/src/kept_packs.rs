@@ -19,9 +19,3 @@ pub const KNOB: &str = "TRACT_KEPT_PACK_BYTES";
 pub fn set_kept_pack_bytes(bytes: usize) -> Result<(), String> {
     knobs::set_config_global(KNOB, &bytes.to_string()).map_err(|e| format!("{KNOB}: {e}"))
 }
-
-/// The bytes a session that first runs now may keep (the environment, else this process's
-/// value, else tract's default).
-pub fn kept_pack_bytes() -> usize {
-    tract_onnx::tract_core::ops::matmul::pack::TRACT_KEPT_PACK_BYTES.get()
-}
