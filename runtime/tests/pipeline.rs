@@ -43,25 +43,33 @@ fn the_same_inputs_give_the_same_bits_across_runs_and_thread_counts() {
     }
 }
 
+/// int8 runs and stays near f32 over a few frames. Not frame by frame to a few centimetres:
+/// the matching head reads its pose off the peak of a score volume, and a quantized score
+/// can move the peak by one 0.25 m phase on one frame (the shipped G bundles: 0.09 m on the
+/// first set); a broken quantization (such as the saturated softmax once found here, 0.38 m
+/// off) moves every frame. Over the benchmark, int8 is within 4 % of f32 (model/README.md).
 #[test]
 fn int8_runs_and_stays_near_f32() {
+    const FRAMES: usize = 4;
     let (map, rig) = (map(), rig());
-    let (src, sets) = sets(&map, &rig, 1);
+    let (src, sets) = sets(&map, &rig, FRAMES);
     let mut f = localizer(&bundle("f32"), &rig, &map, &src, 2);
     let mut q = localizer(&bundle("int8-qop"), &rig, &map, &src, 2);
-    let init = sets[0].initial.unwrap();
-    let (a, c) = (
-        f.step(&sets[0], init).unwrap(),
-        q.step(&sets[0], init).unwrap(),
-    );
-    for k in 0..3 {
-        assert!(
-            (a.delta[k] - c.delta[k]).abs() < 0.05,
-            "{:?} vs {:?}",
-            a.delta,
-            c.delta
-        );
+    let mut diff = [0.0f64; 3];
+    for set in &sets {
+        let init = set.initial.unwrap();
+        let (a, c) = (f.step(set, init).unwrap(), q.step(set, init).unwrap());
+        for k in 0..3 {
+            let d = (a.delta[k] - c.delta[k]).abs();
+            // One frame: within one cell (0.5 m) and one yaw step (0.5 deg).
+            let bound = if k == 2 { 0.5f64.to_radians() } else { 0.5 };
+            assert!(d < bound, "axis {k}: {:?} vs {:?}", a.delta, c.delta);
+            diff[k] += d / FRAMES as f64;
+        }
     }
+    eprintln!("int8 against f32, mean |d delta| over {FRAMES} sets: {diff:?}");
+    assert!(diff[0] < 0.08 && diff[1] < 0.08, "{diff:?}");
+    assert!(diff[2] < 0.2f64.to_radians(), "{diff:?}");
 }
 
 #[test]
