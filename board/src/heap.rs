@@ -14,8 +14,10 @@
 //! Elsewhere than glibc (musl, another libc) the policy is the allocator's own and this module
 //! says so once in the log.
 
-/// What the loop asks of the C allocator once start-up is done (profile `memory.heap`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// What the loop asks of the C allocator once start-up is done (profile `memory.heap`,
+/// written in lower case).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum HeapPolicy {
     /// Trim once after start-up, then keep freed memory mapped (no faults in steady state).
     Pinned,

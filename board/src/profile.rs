@@ -260,18 +260,11 @@ struct RawProfile {
     memory: Option<RawMemory>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "lowercase")]
-enum HeapKind {
-    Pinned,
-    System,
-}
-
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawMemory {
     kept_pack_mib: Option<u64>,
-    heap: Option<HeapKind>,
+    heap: Option<HeapPolicy>,
 }
 
 fn memory(file: &Path, r: Option<RawMemory>) -> anyhow::Result<MemoryProfile> {
@@ -285,11 +278,7 @@ fn memory(file: &Path, r: Option<RawMemory>) -> anyhow::Result<MemoryProfile> {
             format!("{kept_pack_mib} MiB is more than {MAX_KEPT_PACK_MIB}"),
         ));
     }
-    let heap = match r.heap {
-        None => d.heap,
-        Some(HeapKind::Pinned) => HeapPolicy::Pinned,
-        Some(HeapKind::System) => HeapPolicy::System,
-    };
+    let heap = r.heap.unwrap_or(d.heap);
     Ok(MemoryProfile {
         kept_pack_mib,
         heap,
