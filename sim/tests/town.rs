@@ -9,10 +9,11 @@ use std::time::Instant;
 use bevloc_map::{DashPhase, ElementClass, LaneletKind, LoadOptions, MapError, load_map};
 use bevloc_preprocess::PreprocessSpec;
 use bevloc_sim::dataset::model_camera;
-use bevloc_sim::town::{TownError, TownOptions, generate_town, write_town};
+use bevloc_sim::town::{CueMapping, TownError, TownOptions, generate_town, write_town};
 use bevloc_sim::{Look, PixelClass, Renderer, TrajectoryConfig, TrajectorySampler};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use sha2::Digest;
 
 const SEEDS: std::ops::Range<u64> = 0..30;
 
@@ -116,6 +117,102 @@ fn same_seed_same_bytes_and_seeds_differ() {
     assert_eq!(texts.len(), SEEDS.count());
 }
 
+/// Counts of one mapping over `SEEDS_CUES`: stop lines, poles (and of them pedestrian
+/// lights), boundary elements, and the longest stop line (m).
+fn cue_counts(cues: CueMapping) -> (usize, usize, usize, usize, f64) {
+    let opts = TownOptions {
+        cues,
+        ..TownOptions::default()
+    };
+    let (mut stops, mut poles, mut walk_lights, mut bounds, mut longest) = (0, 0, 0, 0, 0.0f64);
+    for seed in SEEDS_CUES {
+        let town = generate_town(seed, &opts).unwrap(); // checked through the loader
+        let map = town.load("t").unwrap();
+        let s = &town.summary;
+        let of = |c: ElementClass| map.elements.iter().filter(move |e| e.class == c);
+        assert_eq!(
+            of(ElementClass::StopLine).count(),
+            s.stop_lines,
+            "seed {seed}"
+        );
+        assert_eq!(
+            of(ElementClass::Pole).count(),
+            s.traffic_lights + s.traffic_signs,
+            "seed {seed}"
+        );
+        for e in of(ElementClass::StopLine) {
+            assert!(e.ends_are_real, "seed {seed}: a stop line's ends are cues");
+            let len: f64 = e.parts[0].windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+            longest = longest.max(len);
+        }
+        stops += s.stop_lines;
+        poles += s.traffic_lights + s.traffic_signs;
+        walk_lights += town.to_osm_string().matches(r#"v="red_green""#).count();
+        bounds += of(ElementClass::Boundary).count();
+    }
+    (stops, poles, walk_lights, bounds, longest)
+}
+
+const SEEDS_CUES: std::ops::Range<u64> = 0..12;
+
+#[test]
+fn autoware_cues_cut_stop_lines_per_lane_and_add_lights() {
+    let (stops_t, poles_t, walk_t, bounds_t, longest_t) = cue_counts(CueMapping::Towns);
+    let (stops_a, poles_a, walk_a, bounds_a, longest_a) = cue_counts(CueMapping::Autoware);
+    eprintln!(
+        "towns {stops_t} stop lines (longest {longest_t:.1} m), {poles_t} poles ({walk_t} pedestrian lights), \
+         {bounds_t} boundaries; autoware {stops_a} (longest {longest_a:.1} m), {poles_a} ({walk_a}), {bounds_a}"
+    );
+    assert_eq!(walk_t, 0, "the towns have no pedestrian lights");
+    assert!(
+        walk_a > 0,
+        "no signalled crossing in {SEEDS_CUES:?} got its pedestrian lights"
+    );
+    // One lane is at most 3.9 m wide; the towns' lines span every incoming lane.
+    assert!(
+        longest_a <= 3.95,
+        "an autoware stop line of {longest_a} m spans more than a lane"
+    );
+    assert!(
+        longest_t > 5.0,
+        "towns' stop lines span the approach ({longest_t} m)"
+    );
+    assert!(
+        stops_a as f64 > 1.3 * stops_t as f64,
+        "{stops_a} against {stops_t}"
+    );
+    assert!(
+        poles_a as f64 > 1.3 * poles_t as f64,
+        "{poles_a} against {poles_t}"
+    );
+    assert!(bounds_a > bounds_t, "{bounds_a} against {bounds_t}");
+}
+
+/// The default mapping is the towns every earlier dataset was made from, byte for byte
+/// (SHA-256 of the text, from `bevloc-host town --seed N --out F` before the option existed).
+#[test]
+fn the_default_mapping_keeps_the_towns_text() {
+    for (seed, want) in TOWN_TEXT_SHA256 {
+        let town = generate_town(seed, &TownOptions::default()).unwrap();
+        let got = format!(
+            "{:x}",
+            sha2::Sha256::digest(town.to_osm_string().as_bytes())
+        );
+        assert_eq!(got, want, "seed {seed}");
+    }
+}
+
+const TOWN_TEXT_SHA256: [(u64, &str); 2] = [
+    (
+        0,
+        "d9da573c9896dde6aeeb262741db72aa0c34b33516d72af6f199dacb90e17eb9",
+    ),
+    (
+        7,
+        "735c4e8fea3bcfa74833a6f9940ffe850e1114861c8ea355add672a1cc25cb94",
+    ),
+];
+
 #[test]
 fn forced_handedness_and_bad_options() {
     for left in [false, true] {
@@ -132,7 +229,7 @@ fn forced_handedness_and_bad_options() {
             1,
             &TownOptions {
                 size_m,
-                left_hand: None,
+                ..TownOptions::default()
             },
         )
         .unwrap_err();

@@ -207,6 +207,11 @@ pub struct DatasetArgs {
     /// Towns with --towns.
     #[arg(long, default_value_t = 100)]
     pub places: u64,
+    /// How the towns map their junction cues (towns: the datasets' towns so far; autoware: a
+    /// stop line per lane, far-side and pedestrian lights, boundaries cut per section, as
+    /// Tokyo's map does). A non-default mapping names itself in the index's place keys.
+    #[arg(long, value_enum, default_value_t = TownCues::Towns)]
+    pub town_cues: TownCues,
     /// Samples per place with several places (default: --count / places, rounded up, so every
     /// place is used once).
     #[arg(long)]
@@ -261,6 +266,25 @@ pub struct TownArgs {
     /// Rough side of the junction grid, metres (100..=1000).
     #[arg(long, default_value_t = 300.0)]
     pub size: f64,
+    /// How the town maps its junction cues (see `dataset --town-cues`).
+    #[arg(long, value_enum, default_value_t = TownCues::Towns)]
+    pub cues: TownCues,
+}
+
+/// How procedural towns map their junction cues (`bevloc_sim::town::CueMapping`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TownCues {
+    Towns,
+    Autoware,
+}
+
+impl From<TownCues> for bevloc_sim::town::CueMapping {
+    fn from(c: TownCues) -> bevloc_sim::town::CueMapping {
+        match c {
+            TownCues::Towns => bevloc_sim::town::CueMapping::Towns,
+            TownCues::Autoware => bevloc_sim::town::CueMapping::Autoware,
+        }
+    }
 }
 
 /// A split of the procedural towns (`--towns`): train seeds 0.., val seeds 2^40.. .

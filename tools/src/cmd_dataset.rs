@@ -141,7 +141,11 @@ fn source(
         });
     }
     if let Some(towns) = args.towns {
-        places.extend(Place::towns(towns.into(), args.places));
+        places.extend(Place::towns(
+            towns.into(),
+            args.places,
+            args.town_cues.into(),
+        ));
     }
     if let ([Place::Map { map, file }], None) = (places.as_slice(), args.towns) {
         return Ok(Box::new(SimSource::new(

@@ -47,6 +47,7 @@ fn bad_input_is_2_and_an_unwritable_output_is_1() {
         vec!["town", "--check-seeds", "5..2"],
         vec!["town", "--check-seeds", "x"],
         vec!["town", "--seed", "1", "--out", "t.osm", "--size", "10"],
+        vec!["town", "--seed", "1", "--out", "t.osm", "--cues", "tokyo"],
     ] {
         let out = host(&args);
         let (_, stderr) = text(&out);
@@ -68,4 +69,20 @@ fn check_seeds_counts_valid_distinct_towns() {
     assert_eq!(v["seeds"], 6);
     assert_eq!(v["valid"], 6);
     assert_eq!(v["distinct"], 6);
+}
+
+#[test]
+fn autoware_cues_map_a_stop_line_per_lane() {
+    let dir = tempfile::tempdir().unwrap();
+    let summary = |cues: &str| {
+        let osm = dir.path().join(format!("town-{cues}.osm"));
+        let out = host(&["town", "--seed", "5", "--out", s(&osm), "--json", "--cues", cues]);
+        let (stdout, stderr) = text(&out);
+        assert!(out.status.success(), "{stderr}");
+        serde_json::from_str::<serde_json::Value>(&stdout).expect("one line of JSON")
+    };
+    let (towns, autoware) = (summary("towns"), summary("autoware"));
+    let n = |v: &serde_json::Value, k: &str| v[k].as_u64().unwrap();
+    assert!(n(&autoware, "stop_lines") > n(&towns, "stop_lines"), "{towns} / {autoware}");
+    assert!(n(&autoware, "traffic_lights") > n(&towns, "traffic_lights"), "{towns} / {autoware}");
 }

@@ -24,7 +24,7 @@ use super::shard::sha256_hex;
 use super::source::{DatasetOptions, SimSource};
 use super::writer::SampleSource;
 use crate::places::TownSplit;
-use crate::town::{TownOptions, generate_town};
+use crate::town::{CueMapping, TownOptions, generate_town};
 
 /// Place sources kept at once: a shard of 256 samples at 50 per place spans 6 places.
 const CACHE_PLACES: usize = 8;
@@ -32,26 +32,33 @@ const CACHE_PLACES: usize = 8;
 /// One place of a dataset.
 #[derive(Debug, Clone)]
 pub enum Place {
-    /// A procedural town, generated from its seed with the default [`TownOptions`].
-    Town { seed: u64 },
+    /// A procedural town, generated from its seed with the default [`TownOptions`] but for
+    /// how it maps its cues.
+    Town { seed: u64, cues: CueMapping },
     /// A loaded map and the file it came from.
     Map { map: Arc<HdMap>, file: InputFile },
 }
 
 impl Place {
     /// The towns `0..count` of a split.
-    pub fn towns(split: TownSplit, count: u64) -> Vec<Place> {
+    pub fn towns(split: TownSplit, count: u64, cues: CueMapping) -> Vec<Place> {
         (0..count)
             .map(|k| Place::Town {
                 seed: split.seed(k),
+                cues,
             })
             .collect()
     }
 
-    /// How the index names it: `town:<seed>` or `map:<name>:<sha256>`.
+    /// How the index names it: `town:<seed>` (the default cue mapping, as every index before
+    /// the option had it), `town:<seed>:<cues>`, or `map:<name>:<sha256>`.
     pub fn key(&self) -> String {
         match self {
-            Place::Town { seed } => format!("town:{seed}"),
+            Place::Town {
+                seed,
+                cues: CueMapping::Towns,
+            } => format!("town:{seed}"),
+            Place::Town { seed, cues } => format!("town:{seed}:{}", cues.as_str()),
             Place::Map { file, .. } => format!("map:{}:{}", file.name, file.sha256),
         }
     }
@@ -112,13 +119,13 @@ impl PlacesSource {
         let probe = places
             .iter()
             .find_map(|p| match p {
-                Place::Town { seed } => Some(*seed),
+                Place::Town { seed, cues } => Some((*seed, *cues)),
                 Place::Map { .. } => None,
             })
-            .map(|seed| {
-                generate_town(seed, &TownOptions::default())
+            .map(|(seed, cues)| {
+                generate_town(seed, &town_options(cues))
                     .map(|t| sha256_hex(t.to_osm_string().as_bytes()))
-                    .map_err(|e| place_error(&Place::Town { seed }, e.to_string()))
+                    .map_err(|e| place_error(&Place::Town { seed, cues }, e.to_string()))
             })
             .transpose()?
             .unwrap_or_default();
@@ -189,6 +196,14 @@ fn place_error(place: &Place, message: String) -> DatasetError {
     }
 }
 
+/// A dataset town's options: the defaults, but for the cue mapping.
+fn town_options(cues: CueMapping) -> TownOptions {
+    TownOptions {
+        cues,
+        ..TownOptions::default()
+    }
+}
+
 /// The one-map source of a place ([`SimSource::new`] builds its simulated world).
 fn build_place(
     place: &Place,
@@ -197,10 +212,10 @@ fn build_place(
     options: &DatasetOptions,
 ) -> Result<SimSource, DatasetError> {
     let (map, file) = match place {
-        Place::Town { seed } => {
+        Place::Town { seed, cues } => {
             let err = |m: String| place_error(place, m);
             let town =
-                generate_town(*seed, &TownOptions::default()).map_err(|e| err(e.to_string()))?;
+                generate_town(*seed, &town_options(*cues)).map_err(|e| err(e.to_string()))?;
             let name = format!("town-{seed}");
             let map = town.load(&name).map_err(|e| err(e.to_string()))?;
             let file = InputFile {

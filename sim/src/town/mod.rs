@@ -55,6 +55,8 @@ pub struct TownOptions {
     pub size_m: f64,
     /// Force left-hand (`true`) or right-hand (`false`) traffic; `None`: from the seed (half).
     pub left_hand: Option<bool>,
+    /// How the junction cues are mapped (default [`CueMapping::Towns`], the datasets' towns).
+    pub cues: CueMapping,
 }
 
 impl Default for TownOptions {
@@ -62,6 +64,52 @@ impl Default for TownOptions {
         TownOptions {
             size_m: 300.0,
             left_hand: None,
+            cues: CueMapping::Towns,
+        }
+    }
+}
+
+/// How a town maps its junction cues. The paint on the road is the same either way where both
+/// draw it; what differs is how the map cuts it into elements and how many poles stand there,
+/// which is what the network's map side sees (model/doc/experiments.md, "The towns' maps
+/// against Tokyo's").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CueMapping {
+    /// One stop line across all incoming lanes of a mouth, a light (and at a median, a second
+    /// one) on the near side of a signalled mouth, boundaries beyond a shoulder as one way per
+    /// side: the towns of every dataset made before this option existed, kept byte for byte.
+    #[default]
+    Towns,
+    /// The conventions of Autoware's Lanelet2 maps, such as Tokyo's: a stop line per incoming
+    /// lane (each with real ends, where the paint runs on across the lanes), a far-side light
+    /// and pedestrian lights at both ends of a signalled mouth's crossing, and boundaries split
+    /// where the lanes' sections change. Draws more from the seed's generator, so its towns
+    /// differ from the same seeds' [`CueMapping::Towns`] beyond the cues.
+    Autoware,
+}
+
+impl CueMapping {
+    /// The name in options, dataset keys and reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CueMapping::Towns => "towns",
+            CueMapping::Autoware => "autoware",
+        }
+    }
+}
+
+impl std::str::FromStr for CueMapping {
+    type Err = TownError;
+
+    fn from_str(s: &str) -> Result<CueMapping, TownError> {
+        match s {
+            "towns" => Ok(CueMapping::Towns),
+            "autoware" => Ok(CueMapping::Autoware),
+            other => Err(TownError::BadOptions {
+                field: "cues",
+                problem: format!("is {other:?}, expected towns or autoware"),
+            }),
         }
     }
 }
@@ -254,6 +302,7 @@ fn attempt_town(seed: u64, sub: u64, opts: &TownOptions) -> Result<(String, Town
             &mut doc,
             road,
             left_hand,
+            opts.cues,
             anchor.region,
             &mut lanelets,
             &mut counts,

@@ -12,10 +12,10 @@ use nalgebra::Point2;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::Counts;
 use super::design::{Edge, Median, Paint, RoadDesign};
 use super::layout::{End, RoadPlan};
 use super::osm_out::{OsmDoc, tags};
+use super::{Counts, CueMapping};
 
 /// Dashes are kept this far from a section's ends, so no dash spans two ways.
 const DASH_MARGIN_M: f64 = 0.25;
@@ -138,6 +138,7 @@ pub fn emit_road(
     doc: &mut OsmDoc,
     road: &RoadPlan,
     left_hand: bool,
+    cues: CueMapping,
     region: &str,
     lanelets: &mut Vec<LaneletRec>,
     counts: &mut Counts,
@@ -297,7 +298,8 @@ pub fn emit_road(
         }
     }
 
-    // Curbs or road borders outside a shoulder: one way per side over the whole road.
+    // Curbs or road borders outside a shoulder: one way per side over the whole road, or
+    // (Autoware's maps) one per section, cut where the lanelets beside it are.
     let mut phys_ends: [Option<(i64, i64, (&'static str, Option<&'static str>))>; 2] = [None, None];
     let phys_kind = match d.edge {
         Edge::Curb { high } | Edge::LineThenCurb { high, .. } => {
@@ -307,8 +309,14 @@ pub fn emit_road(
     };
     match d.edge {
         Edge::LineThenCurb { .. } | Edge::LineThenBorder { .. } => {
+            let cuts: Vec<f64> = match cues {
+                CueMapping::Towns => Vec::new(),
+                CueMapping::Autoware => {
+                    sections[..sections.len() - 1].iter().map(|s| s.1).collect()
+                }
+            };
             for (side, t) in [t_fwd_phys, t_bwd_phys].into_iter().enumerate() {
-                let stations = path.shape_stations(t, u0, u1);
+                let stations = with_cuts(path.shape_stations(t, u0, u1), &cuts);
                 let nodes: Vec<i64> = stations
                     .iter()
                     .map(|&u| doc.node(path.point(u, t)))
@@ -318,8 +326,16 @@ pub fn emit_road(
                 if let Some(s) = phys_kind.1 {
                     tg.push(("subtype", s.to_string()));
                 }
-                doc.way(nodes, tg);
-                counts.boundaries += 1;
+                // A way per stretch between cuts; consecutive ways share the node at the cut.
+                let mut from = 0;
+                for k in 1..stations.len() {
+                    let at_cut = cuts.iter().any(|&c| (stations[k] - c).abs() < CUT_MATCH_M);
+                    if at_cut || k + 1 == stations.len() {
+                        doc.way(nodes[from..=k].to_vec(), tg.clone());
+                        counts.boundaries += 1;
+                        from = k;
+                    }
+                }
                 phys_ends[side] = Some((first, last, phys_kind));
             }
         }
@@ -380,11 +396,12 @@ pub fn emit_road(
     }
     for (at_a, c) in mouth_cues {
         // Incoming lanes at A are the backward ones; at B the forward ones.
-        let (t_in_inner, t_in_edge, t_in_phys) = if at_a {
-            (lines[bwd[0]].t, t_bwd_edge, t_bwd_phys)
+        let (in_lines, t_in_edge, t_in_phys, t_out_phys) = if at_a {
+            (&bwd, t_bwd_edge, t_bwd_phys, t_fwd_phys)
         } else {
-            (lines[fwd[0]].t, t_fwd_edge, t_fwd_phys)
+            (&fwd, t_fwd_edge, t_fwd_phys, t_bwd_phys)
         };
+        let t_in_inner = lines[in_lines[0]].t;
         let toward = |from_mouth: f64| {
             if at_a {
                 u0 + from_mouth
@@ -398,19 +415,40 @@ pub fn emit_road(
         }
         let u_stop = toward(c.apron_m);
         if c.stop {
-            across(
-                doc,
-                u_stop,
-                t_in_inner,
-                t_in_edge,
-                tags(&[("type", "stop_line")]),
-            );
-            counts.stop_lines += 1;
+            let stop_line = tags(&[("type", "stop_line")]);
+            match cues {
+                CueMapping::Towns => {
+                    across(doc, u_stop, t_in_inner, t_in_edge, stop_line);
+                    counts.stop_lines += 1;
+                }
+                // One per incoming lane, between that lane's bounds: the paint is one bar
+                // across the lanes, the map's elements end at every lane line.
+                CueMapping::Autoware => {
+                    for pair in in_lines.windows(2) {
+                        across(
+                            doc,
+                            u_stop,
+                            lines[pair[0]].t,
+                            lines[pair[1]].t,
+                            stop_line.clone(),
+                        );
+                        counts.stop_lines += 1;
+                    }
+                }
+            }
         }
         let out = t_in_edge.signum();
         let u_pole = toward(c.apron_m - 0.5);
         if c.light {
-            pole(doc, path, u_pole, t_in_phys + out * 1.0, out, true, rng);
+            pole(
+                doc,
+                path,
+                u_pole,
+                t_in_phys + out * 1.0,
+                out,
+                PoleKind::Light,
+                rng,
+            );
             counts.traffic_lights += 1;
             if c.median_light && d.median_w >= 1.5 {
                 pole(
@@ -419,13 +457,52 @@ pub fn emit_road(
                     u_pole,
                     out * 0.0 + t_in_inner - out * 0.75,
                     out,
-                    true,
+                    PoleKind::Light,
                     rng,
                 );
                 counts.traffic_lights += 1;
             }
+            if cues == CueMapping::Autoware {
+                // The light that faces the traffic coming across the junction, on the
+                // mouth's outgoing side.
+                let away = t_out_phys.signum();
+                pole(
+                    doc,
+                    path,
+                    u_pole,
+                    t_out_phys + away * 1.0,
+                    away,
+                    PoleKind::Light,
+                    rng,
+                );
+                counts.traffic_lights += 1;
+                // A signalled crossing's pedestrian lights, on the walk at both its ends.
+                if let Some((w, _)) = c.crossing {
+                    let u_walk = toward(0.5 + 0.5 * w);
+                    for (t, side) in [(t_lo, -1.0), (t_hi, 1.0)] {
+                        pole(
+                            doc,
+                            path,
+                            u_walk,
+                            t + side * 1.0,
+                            side,
+                            PoleKind::PedestrianLight,
+                            rng,
+                        );
+                        counts.traffic_lights += 1;
+                    }
+                }
+            }
         } else if c.stop && c.sign {
-            pole(doc, path, u_pole, t_in_phys + out * 1.0, out, false, rng);
+            pole(
+                doc,
+                path,
+                u_pole,
+                t_in_phys + out * 1.0,
+                out,
+                PoleKind::Sign,
+                rng,
+            );
             counts.traffic_signs += 1;
         }
     }
@@ -436,7 +513,15 @@ pub fn emit_road(
         if midblock.is_some_and(|(a, b)| u > a - 2.0 && u < b + 2.0) {
             continue;
         }
-        pole(doc, path, u, t + t.signum() * 1.0, t.signum(), false, rng);
+        pole(
+            doc,
+            path,
+            u,
+            t + t.signum() * 1.0,
+            t.signum(),
+            PoleKind::Sign,
+            rng,
+        );
         counts.traffic_signs += 1;
     }
 
@@ -526,6 +611,24 @@ pub fn emit_road(
 /// The sections of `u0..u1`: every span's kind where it lies (higher kinds win), merged, with
 /// pieces shorter than 3 m given to the section before them (aprons and crossings are kept
 /// exactly).
+/// Stations closer than this to a cut are the cut (a shape station there is not doubled).
+const CUT_MATCH_M: f64 = 0.05;
+
+/// A line's shape stations with the cuts added where they fall strictly inside, in order.
+fn with_cuts(mut stations: Vec<f64>, cuts: &[f64]) -> Vec<f64> {
+    let (a, b) = (stations[0], stations[stations.len() - 1]);
+    for &c in cuts {
+        if c > a + CUT_MATCH_M
+            && c < b - CUT_MATCH_M
+            && stations.iter().all(|&u| (u - c).abs() >= CUT_MATCH_M)
+        {
+            stations.push(c);
+        }
+    }
+    stations.sort_by(f64::total_cmp);
+    stations
+}
+
 fn sections(u0: f64, u1: f64, spans: &[(f64, f64, Kind)]) -> Vec<(f64, f64, Kind)> {
     let mut cuts = vec![u0, u1];
     for &(a, b, _) in spans {
@@ -734,6 +837,16 @@ fn emit_line(
     doc.way(nodes, tg)
 }
 
+/// What stands on a roadside pole.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum PoleKind {
+    /// A vehicle light (red, yellow, green).
+    Light,
+    /// A pedestrian light (red, green) at a crossing, mounted lower.
+    PedestrianLight,
+    Sign,
+}
+
 /// A traffic light or sign at the roadside: a short way across the road at station `u`, offset
 /// `t`, whose nodes carry the mounting height as `ele` (the road is at `ele` 0).
 fn pole(
@@ -742,20 +855,20 @@ fn pole(
     u: f64,
     t: f64,
     out: f64,
-    light: bool,
+    kind: PoleKind,
     rng: &mut ChaCha8Rng,
 ) {
-    let mount = if light {
-        rng.random_range(2.5..=5.5)
-    } else {
-        rng.random_range(1.8..=3.0)
+    let mount = match kind {
+        PoleKind::Light => rng.random_range(2.5..=5.5),
+        PoleKind::PedestrianLight => rng.random_range(2.0..=2.8),
+        PoleKind::Sign => rng.random_range(1.8..=3.0),
     };
     let a = doc.node_tagged(path.point(u, t), mount, Vec::new());
     let b = doc.node_tagged(path.point(u, t + out * 0.4), mount, Vec::new());
-    let tg = if light {
-        tags(&[("type", "traffic_light"), ("subtype", "red_yellow_green")])
-    } else {
-        tags(&[("type", "traffic_sign"), ("subtype", "de205")])
+    let tg = match kind {
+        PoleKind::Light => tags(&[("type", "traffic_light"), ("subtype", "red_yellow_green")]),
+        PoleKind::PedestrianLight => tags(&[("type", "traffic_light"), ("subtype", "red_green")]),
+        PoleKind::Sign => tags(&[("type", "traffic_sign"), ("subtype", "de205")]),
     };
     doc.way(vec![a, b], tg);
 }

@@ -13,7 +13,7 @@ fn rig_file() -> InputFile {
 
 fn val_towns(n: u64, per_place: u64) -> PlacesSource {
     PlacesSource::new(
-        Place::towns(TownSplit::Val, n),
+        Place::towns(TownSplit::Val, n, CueMapping::Towns),
         per_place,
         &Rig::default_six(),
         rig_file(),
@@ -57,6 +57,30 @@ fn the_index_names_every_place_and_changes_with_them() {
     assert_ne!(a.meta().fingerprint(), val_towns(4, 5).meta().fingerprint());
     assert_ne!(a.meta().fingerprint(), val_towns(3, 6).meta().fingerprint());
     assert_eq!(a.meta().fingerprint(), val_towns(3, 5).meta().fingerprint());
+}
+
+#[test]
+fn autoware_towns_name_their_mapping_and_change_the_fingerprint() {
+    let towns = val_towns(2, 5);
+    let autoware = PlacesSource::new(
+        Place::towns(TownSplit::Val, 2, CueMapping::Autoware),
+        5,
+        &Rig::default_six(),
+        rig_file(),
+        DatasetOptions::default(),
+    )
+    .expect("autoware towns make a source");
+    let (pt, pa) = (
+        towns.meta().places.as_ref().unwrap(),
+        autoware.meta().places.as_ref().unwrap(),
+    );
+    assert_eq!(
+        pa.places[1],
+        format!("town:{}:autoware", TownSplit::Val.seed(1))
+    );
+    assert_ne!(pt.town_generator_probe, pa.town_generator_probe);
+    assert_ne!(towns.meta().fingerprint(), autoware.meta().fingerprint());
+    assert_ne!(towns.make(0).unwrap(), autoware.make(0).unwrap());
 }
 
 #[test]
