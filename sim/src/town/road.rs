@@ -143,6 +143,7 @@ pub fn emit_road(
     lanelets: &mut Vec<LaneletRec>,
     counts: &mut Counts,
 ) -> Vec<Mouth> {
+    use PoleKind::{Light, Sign, WalkLight};
     let d: &RoadDesign = &road.design;
     let path = &road.path;
     let (u0, u1) = (road.u0, road.u1);
@@ -440,15 +441,7 @@ pub fn emit_road(
         let out = t_in_edge.signum();
         let u_pole = toward(c.apron_m - 0.5);
         if c.light {
-            pole(
-                doc,
-                path,
-                u_pole,
-                t_in_phys + out * 1.0,
-                out,
-                PoleKind::Light,
-                rng,
-            );
+            pole(doc, path, u_pole, t_in_phys + out * 1.0, out, Light, rng);
             counts.traffic_lights += 1;
             if c.median_light && d.median_w >= 1.5 {
                 pole(
@@ -457,7 +450,7 @@ pub fn emit_road(
                     u_pole,
                     out * 0.0 + t_in_inner - out * 0.75,
                     out,
-                    PoleKind::Light,
+                    Light,
                     rng,
                 );
                 counts.traffic_lights += 1;
@@ -466,43 +459,19 @@ pub fn emit_road(
                 // The light that faces the traffic coming across the junction, on the
                 // mouth's outgoing side.
                 let away = t_out_phys.signum();
-                pole(
-                    doc,
-                    path,
-                    u_pole,
-                    t_out_phys + away * 1.0,
-                    away,
-                    PoleKind::Light,
-                    rng,
-                );
+                pole(doc, path, u_pole, t_out_phys + away * 1.0, away, Light, rng);
                 counts.traffic_lights += 1;
                 // A signalled crossing's pedestrian lights, on the walk at both its ends.
                 if let Some((w, _)) = c.crossing {
                     let u_walk = toward(0.5 + 0.5 * w);
                     for (t, side) in [(t_lo, -1.0), (t_hi, 1.0)] {
-                        pole(
-                            doc,
-                            path,
-                            u_walk,
-                            t + side * 1.0,
-                            side,
-                            PoleKind::PedestrianLight,
-                            rng,
-                        );
+                        pole(doc, path, u_walk, t + side * 1.0, side, WalkLight, rng);
                         counts.traffic_lights += 1;
                     }
                 }
             }
         } else if c.stop && c.sign {
-            pole(
-                doc,
-                path,
-                u_pole,
-                t_in_phys + out * 1.0,
-                out,
-                PoleKind::Sign,
-                rng,
-            );
+            pole(doc, path, u_pole, t_in_phys + out * 1.0, out, Sign, rng);
             counts.traffic_signs += 1;
         }
     }
@@ -513,15 +482,7 @@ pub fn emit_road(
         if midblock.is_some_and(|(a, b)| u > a - 2.0 && u < b + 2.0) {
             continue;
         }
-        pole(
-            doc,
-            path,
-            u,
-            t + t.signum() * 1.0,
-            t.signum(),
-            PoleKind::Sign,
-            rng,
-        );
+        pole(doc, path, u, t + t.signum() * 1.0, t.signum(), Sign, rng);
         counts.traffic_signs += 1;
     }
 
@@ -843,7 +804,7 @@ enum PoleKind {
     /// A vehicle light (red, yellow, green).
     Light,
     /// A pedestrian light (red, green) at a crossing, mounted lower.
-    PedestrianLight,
+    WalkLight,
     Sign,
 }
 
@@ -860,14 +821,14 @@ fn pole(
 ) {
     let mount = match kind {
         PoleKind::Light => rng.random_range(2.5..=5.5),
-        PoleKind::PedestrianLight => rng.random_range(2.0..=2.8),
+        PoleKind::WalkLight => rng.random_range(2.0..=2.8),
         PoleKind::Sign => rng.random_range(1.8..=3.0),
     };
     let a = doc.node_tagged(path.point(u, t), mount, Vec::new());
     let b = doc.node_tagged(path.point(u, t + out * 0.4), mount, Vec::new());
     let tg = match kind {
         PoleKind::Light => tags(&[("type", "traffic_light"), ("subtype", "red_yellow_green")]),
-        PoleKind::PedestrianLight => tags(&[("type", "traffic_light"), ("subtype", "red_green")]),
+        PoleKind::WalkLight => tags(&[("type", "traffic_light"), ("subtype", "red_green")]),
         PoleKind::Sign => tags(&[("type", "traffic_sign"), ("subtype", "de205")]),
     };
     doc.way(vec![a, b], tg);
