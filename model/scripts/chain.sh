@@ -6,7 +6,7 @@
 #
 #   bash model/scripts/chain.sh --budget-min 60 [--resume model/checkpoints/matching.pt]
 #        [--data data] [--train-count 16000] [--train-seed 100] [--view linear|ipm] [--end-to-end]
-#        [--no-ship] [-- TRAIN_HEAD_ARGS...]
+#        [--town-cues towns|autoware] [--no-ship] [-- TRAIN_HEAD_ARGS...]
 #
 # --end-to-end: the trunk trains too, through the IPM view, from the images (train_head
 # --end-to-end; no BEV caches are built, each step runs the trunk on its six images).
@@ -14,6 +14,9 @@
 # --view: the view module of a fresh head (default: the resumed checkpoint's, else ipm):
 # ipm caches the IPM BEV of the frozen trunk (bevloc_model.ipm_cache) instead of the View
 # Relation's (bevloc_model.bev_cache).
+#
+# --town-cues: how the training towns map their cues (bevloc-host dataset --town-cues; sim/README.md,
+# "Towns"); autoware sets are their own folders (towns-train-sS-autoware), validation stays towns-val.
 #
 # --train-seed picks the training towns' places (a new seed is new data for a resumed run);
 # a comma list (--train-seed 101,102, end to end) trains on all those sets as one, so a
@@ -27,7 +30,7 @@
 # device in train_head (bf16 where the GPU has it). Needs the model venv (torch) and cargo.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-budget=60; resume=""; data=data; count=16000; seed=100; ship=1; view=""; e2e=0; extra=()
+budget=60; resume=""; data=data; count=16000; seed=100; ship=1; view=""; e2e=0; cues=towns; extra=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --budget-min) budget="$2"; shift 2;;
@@ -38,6 +41,7 @@ while [ $# -gt 0 ]; do
     --no-ship) ship=0; shift;;
     --view) view="$2"; shift 2;;
     --end-to-end) e2e=1; shift;;
+    --town-cues) cues="$2"; shift 2;;
     --) shift; extra=("$@"); break;;
     *) echo "chain.sh: unknown argument $1" >&2; exit 2;;
   esac
@@ -55,7 +59,8 @@ trains=()
 for s in ${seed//,/ }; do
   t="$data/towns-train"
   [ "$s" != 100 ] && t="$data/towns-train-s$s"
-  [ -f "$t/index.json" ] || $B dataset --towns train --places 2000 --count "$count" --seed "$s" --out "$t" --threads 2
+  [ "$cues" != towns ] && t="$data/towns-train-s$s-$cues"
+  [ -f "$t/index.json" ] || $B dataset --towns train --town-cues "$cues" --places 2000 --count "$count" --seed "$s" --out "$t" --threads 2
   trains+=("$t")
 done
 train="${trains[0]}"
