@@ -51,6 +51,19 @@ py="${PY:-python3}"
 
 cargo build --release -p bevloc-tools
 B=target/release/bevloc-host
+# jemalloc under torch, where the machine has it (apt-get install libjemalloc2): glibc's malloc
+# maps each large tensor afresh and returns it when freed, so a training step spent half its
+# time in the kernel faulting pages in (312,716 minor faults/s, 50 % system time); jemalloc with
+# decay off keeps what it freed: 513 faults/s and 2.5x the samples per second (model/README.md,
+# "Train"). BEVLOC_NO_JEMALLOC=1 keeps glibc's.
+jemalloc=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2
+[ "$(uname -m)" = aarch64 ] && jemalloc=/usr/lib/aarch64-linux-gnu/libjemalloc.so.2
+if [ -z "${BEVLOC_NO_JEMALLOC:-}" ] && [ -z "${LD_PRELOAD:-}" ] && [ -f "$jemalloc" ]; then
+  export LD_PRELOAD="$jemalloc" MALLOC_CONF="${MALLOC_CONF:-dirty_decay_ms:-1,muzzy_decay_ms:-1}"
+  echo "chain: torch runs on jemalloc ($jemalloc)"
+elif [ -z "${BEVLOC_NO_JEMALLOC:-}" ] && [ -z "${LD_PRELOAD:-}" ]; then
+  echo "chain: no $jemalloc: training runs on glibc's malloc, about 2.5x slower on CPU (apt-get install libjemalloc2)" >&2
+fi
 T=runtime/map/maps/tokyo_tier4/lanelet2_map.osm
 [ -f "$data/towns-val/index.json" ] || $B dataset --towns val --places 100 --count 2000 --seed 200 --perturbations 1 --out "$data/towns-val" --threads 2
 [ -f "$data/tokyo-test/index.json" ] || $B dataset --map $T --split all --count 1000 --seed 300 --perturbations 1 --out "$data/tokyo-test" --threads 2
