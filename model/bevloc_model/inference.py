@@ -60,15 +60,18 @@ def loader(view: Dataset[dict[str, torch.Tensor]], batch_size: int, workers: int
 @torch.no_grad()
 def predict(model: BevLocator | torch.nn.Module, batches: Iterable[dict[str, torch.Tensor]],
             device: torch.device, bf16: bool) -> dict[str, np.ndarray]:
-    """delta [N, 3], target [N, 3], has_cue [N] over the batches (model in eval mode)."""
+    """delta [N, 3], target [N, 3], has_cue [N] and mapped [N] (the map tensor holds an element:
+    the runtime localizes only such a frame) over the batches (model in eval mode)."""
     was = model.training
     model.eval()
-    preds, targets, cues = [], [], []
+    preds, targets, cues, mapped = [], [], [], []
     for batch in batches:
         batch = to_device(batch, device)
         out = forward_batch(model, batch, bf16)
         preds.append(out.delta.float().cpu().numpy())
         targets.append(batch["target"].cpu().numpy())
         cues.append(batch["has_cue"].reshape(-1).cpu().numpy())
+        mapped.append((batch["element_mask"].reshape(len(batch["target"]), -1).sum(1) > 0).cpu().numpy())
     model.train(was)
-    return {"delta": np.concatenate(preds), "target": np.concatenate(targets), "has_cue": np.concatenate(cues)}
+    return {"delta": np.concatenate(preds), "target": np.concatenate(targets), "has_cue": np.concatenate(cues),
+            "mapped": np.concatenate(mapped)}

@@ -149,3 +149,19 @@ def test_init_from_carries_fitting_weights_and_refuses_others(tmp_path: Path, sm
     c = _train_toml(tmp_path, small_data, "wider")
     assert train_main(["--config", str(c), "--init-from", str(src), "--max-steps", "0",
                        "--model-set", "transformer.ffn=24"]) != 0
+
+
+def test_predict_says_which_pairs_hold_a_map_element(tiny_cfg, tmp_path: Path) -> None:
+    """inference.predict reports, per pair, whether its map tensor holds an element (the
+    runtime localizes only those): evaluate's "map element in range" rows read it."""
+    from bevloc_model.inference import predict
+
+    ds = BevlocDataset(make_dataset(tmp_path / "d", n=4, k=1, shard_size=4, seed=5, h=64, w=160))
+    cfg64 = dataclasses.replace(tiny_cfg, input=dataclasses.replace(tiny_cfg.input, image_h=64, image_w=160))
+    model = build_model(cfg64)
+    batch = collate([ds[(i, 0)] for i in range(4)])
+    assert bool((batch["element_mask"].sum(1) > 0).all()), "the synthetic maps hold elements"
+    batch["element_mask"][1] = 0.0  # pair 1: no element in range
+    out = predict(model, [batch], torch.device("cpu"), bf16=False)
+    assert out["mapped"].tolist() == [True, False, True, True]
+    assert out["delta"].shape == (4, 3)
