@@ -5,6 +5,7 @@ use std::path::PathBuf;
 pub use bevloc_board::args::{DEFAULT_MAP, DEFAULT_MODEL, ProfileArgs, RunArgs, SHIPPED_MODELS};
 use bevloc_sim::Split;
 use bevloc_sim::places::TownSplit;
+use bevloc_sim::town::{CueMapping, TownError};
 use clap::{Args, Parser, Subcommand};
 
 /// bevloc-host: the host-side tools of bevloc (demo, evaluation, rendering, datasets, towns,
@@ -210,8 +211,8 @@ pub struct DatasetArgs {
     /// How the towns map their junction cues (towns: the datasets' towns so far; autoware: a
     /// stop line per lane, far-side and pedestrian lights, boundaries cut per section, as
     /// Tokyo's map does). A non-default mapping names itself in the index's place keys.
-    #[arg(long, value_enum, default_value_t = TownCues::Towns)]
-    pub town_cues: TownCues,
+    #[arg(long, default_value = "towns", value_parser = parse_cues)]
+    pub town_cues: CueMapping,
     /// Samples per place with several places (default: --count / places, rounded up, so every
     /// place is used once).
     #[arg(long)]
@@ -267,24 +268,14 @@ pub struct TownArgs {
     #[arg(long, default_value_t = 300.0)]
     pub size: f64,
     /// How the town maps its junction cues (see `dataset --town-cues`).
-    #[arg(long, value_enum, default_value_t = TownCues::Towns)]
-    pub cues: TownCues,
+    #[arg(long, default_value = "towns", value_parser = parse_cues)]
+    pub cues: CueMapping,
 }
 
-/// How procedural towns map their junction cues (`bevloc_sim::town::CueMapping`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum TownCues {
-    Towns,
-    Autoware,
-}
-
-impl From<TownCues> for bevloc_sim::town::CueMapping {
-    fn from(c: TownCues) -> bevloc_sim::town::CueMapping {
-        match c {
-            TownCues::Towns => bevloc_sim::town::CueMapping::Towns,
-            TownCues::Autoware => bevloc_sim::town::CueMapping::Autoware,
-        }
-    }
+/// `--cues` / `--town-cues`: the names `CueMapping` parses (towns, autoware), its error naming
+/// them otherwise (a usage error, exit 2).
+fn parse_cues(s: &str) -> Result<CueMapping, TownError> {
+    s.parse()
 }
 
 /// A split of the procedural towns (`--towns`): train seeds 0.., val seeds 2^40.. .

@@ -141,11 +141,7 @@ fn source(
         });
     }
     if let Some(towns) = args.towns {
-        places.extend(Place::towns(
-            towns.into(),
-            args.places,
-            args.town_cues.into(),
-        ));
+        places.extend(Place::towns(towns.into(), args.places, args.town_cues));
     }
     if let ([Place::Map { map, file }], None) = (places.as_slice(), args.towns) {
         return Ok(Box::new(SimSource::new(

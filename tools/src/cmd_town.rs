@@ -15,7 +15,7 @@ pub fn run(args: &TownArgs) -> anyhow::Result<()> {
     let opts = TownOptions {
         size_m: args.size,
         left_hand: None,
-        cues: args.cues.into(),
+        cues: args.cues,
     };
     if !(args.size.is_finite() && (100.0..=1000.0).contains(&args.size)) {
         return Err(BadInput(format!("--size {} is outside 100..=1000 m", args.size)).into());

@@ -76,13 +76,28 @@ fn autoware_cues_map_a_stop_line_per_lane() {
     let dir = tempfile::tempdir().unwrap();
     let summary = |cues: &str| {
         let osm = dir.path().join(format!("town-{cues}.osm"));
-        let out = host(&["town", "--seed", "5", "--out", s(&osm), "--json", "--cues", cues]);
+        let out = host(&[
+            "town",
+            "--seed",
+            "5",
+            "--out",
+            s(&osm),
+            "--json",
+            "--cues",
+            cues,
+        ]);
         let (stdout, stderr) = text(&out);
         assert!(out.status.success(), "{stderr}");
         serde_json::from_str::<serde_json::Value>(&stdout).expect("one line of JSON")
     };
     let (towns, autoware) = (summary("towns"), summary("autoware"));
     let n = |v: &serde_json::Value, k: &str| v[k].as_u64().unwrap();
-    assert!(n(&autoware, "stop_lines") > n(&towns, "stop_lines"), "{towns} / {autoware}");
-    assert!(n(&autoware, "traffic_lights") > n(&towns, "traffic_lights"), "{towns} / {autoware}");
+    assert!(
+        n(&autoware, "stop_lines") > n(&towns, "stop_lines"),
+        "{towns} / {autoware}"
+    );
+    assert!(
+        n(&autoware, "traffic_lights") > n(&towns, "traffic_lights"),
+        "{towns} / {autoware}"
+    );
 }

@@ -569,9 +569,6 @@ pub fn emit_road(
     mouths
 }
 
-/// The sections of `u0..u1`: every span's kind where it lies (higher kinds win), merged, with
-/// pieces shorter than 3 m given to the section before them (aprons and crossings are kept
-/// exactly).
 /// Stations closer than this to a cut are the cut (a shape station there is not doubled).
 const CUT_MATCH_M: f64 = 0.05;
 
@@ -590,6 +587,9 @@ fn with_cuts(mut stations: Vec<f64>, cuts: &[f64]) -> Vec<f64> {
     stations
 }
 
+/// The sections of `u0..u1`: every span's kind where it lies (higher kinds win), merged, with
+/// pieces shorter than 3 m given to the section before them (aprons and crossings are kept
+/// exactly).
 fn sections(u0: f64, u1: f64, spans: &[(f64, f64, Kind)]) -> Vec<(f64, f64, Kind)> {
     let mut cuts = vec![u0, u1];
     for &(a, b, _) in spans {
