@@ -48,9 +48,10 @@ from .ipm import IpmSpec, ipm_tables_numpy
 from .config import (ConfigError, LossConfig, ModelConfig, model_config_from_dict, parse_overrides,
                      to_dict)
 from .loss import pose_loss
+from .map_dropout import ElementDropout
 from .network import BevLocator, build_model
 from .network.matching import Grid, map_cue, matching_loss
-from .shard_reader import STORED, DatasetReader, se2_inverse
+from .shard_reader import STORED, DatasetReader, Encoder, se2_inverse
 
 AXES = ("x", "y", "yaw")
 ONE_SIGMA = 0.6827
@@ -63,8 +64,8 @@ class MapPairs(Dataset[dict[str, torch.Tensor]]):
     and its own rig's IPM tables instead of a cached BEV, so the trunk trains through them."""
 
     def __init__(self, data: str | Path, bev: str | Path | None, seed: int, limit: int | None = None,
-                 ipm: IpmSpec | None = None) -> None:
-        self.reader = DatasetReader(data, mode="auto", seed=seed)
+                 ipm: IpmSpec | None = None, encoder: Encoder | None = None) -> None:
+        self.reader = DatasetReader(data, mode="auto", seed=seed, encoder=encoder)
         self.limit = len(self.reader) if limit is None else min(limit, len(self.reader))
         self.bev_dir = Path(bev) if bev is not None else None
         self.ipm = ipm
@@ -146,15 +147,17 @@ class JoinedPairs(Dataset[dict[str, torch.Tensor]]):
 
 
 def training_pairs(folders: list[str], bevs: list[str] | None, seed: int, limit: int | None,
-                   ipm: IpmSpec | None) -> MapPairs | JoinedPairs:
+                   ipm: IpmSpec | None, encoder: Encoder | None = None) -> MapPairs | JoinedPairs:
     """One training set, or several joined (``limit`` applies to each); ``bevs``: one BEV
-    cache per folder, or None end to end."""
+    cache per folder, or None end to end; ``encoder``: the map encoder of fresh deviations
+    (None: the plain one; `map_dropout.ElementDropout` for sparse maps)."""
     if bevs is not None and len(bevs) != len(folders):
         raise ValueError(f"{len(folders)} training sets and {len(bevs)} BEV caches: give one cache per set")
     caches: list[str | None] = list(bevs) if bevs is not None else [None] * len(folders)
     if len(folders) == 1:
-        return MapPairs(folders[0], caches[0], seed, limit, ipm)
-    return JoinedPairs([MapPairs(f, c, seed + 1000 * k, limit, ipm) for k, (f, c) in enumerate(zip(folders, caches))])
+        return MapPairs(folders[0], caches[0], seed, limit, ipm, encoder)
+    return JoinedPairs([MapPairs(f, c, seed + 1000 * k, limit, ipm, encoder)
+                        for k, (f, c) in enumerate(zip(folders, caches))])
 
 
 class FreshPairs(torch.utils.data.Sampler[tuple[int, int]]):
@@ -461,6 +464,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--val-max", type=int, default=1000)
     ap.add_argument("--checkpoint-min", type=float, default=10.0)
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--map-dropout", type=float, default=0.0,
+                    help="share of training pairs whose map keeps only part of its elements (map_dropout.py)")
+    ap.add_argument("--map-dropout-keep", type=float, nargs=2, default=(0.1, 0.6), metavar=("LOW", "HIGH"),
+                    help="the share of elements such a pair keeps, uniform in [LOW, HIGH]")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--workers", type=int, default=1)
     a = ap.parse_args(argv)
@@ -470,6 +477,11 @@ def main(argv: list[str] | None = None) -> int:
     if not a.end_to_end and len(a.train_bev) != len(a.train):
         print(f"error: {len(a.train)} --train folders and {len(a.train_bev)} --train-bev caches: "
               "give one cache per folder, in the same order", file=sys.stderr)
+        return 2
+    try:
+        dropout = ElementDropout(a.map_dropout, tuple(a.map_dropout_keep), a.seed) if a.map_dropout > 0 else None
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
         return 2
     t_start = time.time()
     torch.set_num_threads(a.threads)
@@ -555,7 +567,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"initialised from {src}; fresh: {len(missing)} tensors (the head)")
 
     spec = IpmSpec.from_model(cfg) if a.end_to_end else None
-    train = training_pairs(a.train, None if a.end_to_end else a.train_bev, a.seed, a.train_limit, spec)
+    train = training_pairs(a.train, None if a.end_to_end else a.train_bev, a.seed, a.train_limit, spec, dropout)
+    parts = train.parts if isinstance(train, JoinedPairs) else [train]
+    stored = [f for f, p in zip(a.train, parts) if p.reader.mode == "stored"]
+    if dropout is not None and stored:
+        # A set of stored deviations reads its stored map tensors: the encoder, and so the
+        # dropout, would never run.
+        print(f"error: --map-dropout needs fresh deviations; {stored[0]} stores its perturbations", file=sys.stderr)
+        return 2
     val = MapPairs(a.val, None if a.end_to_end else a.val_bev, a.seed, None, spec)
     if not a.end_to_end and cfg.view == "ipm":
         try:

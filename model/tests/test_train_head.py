@@ -309,3 +309,39 @@ def test_several_training_sets_train_as_one(tmp_path: Path, capsys: pytest.Captu
     assert main(["--init", str(init), "--train", str(a), str(b), "--train-bev", str(cache_a), "--val-bev", "y",
                  "--out", str(tmp_path / "x"), *common]) == 2
     assert "one cache per folder" in capsys.readouterr().err
+
+
+def test_map_dropout_cuts_the_training_maps_and_is_refused_where_it_cannot_run(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--map-dropout: the training pairs' maps keep part of their elements (the images and the
+    target unchanged); a bad share and a set of stored deviations (whose stored tensors the
+    encoder never touches) are refused with exit 2."""
+    from bevloc_model.map_dropout import ElementDropout
+    from bevloc_model.train_head import MapPairs
+
+    fresh = make_dataset(tmp_path / "fresh", n=4, k=0, shard_size=4)
+    full = MapPairs(fresh, _fake_cache(tmp_path / "c", 4, 0, 8), 3)
+    cut = MapPairs(fresh, tmp_path / "c", 3, encoder=ElementDropout(1.0, keep=(0.0, 0.0)))
+    several = 0
+    for i in range(4):
+        a, b = full[(i, 1)], cut[(i, 1)]
+        assert torch.equal(a["target"], b["target"]) and torch.equal(a["bev"], b["bev"])
+        if a["element_mask"].sum() > 1:
+            several += 1
+            assert b["element_mask"].sum() == 1
+    assert several > 0  # the synthetic maps hold several elements, so the cut is seen
+    common = ["--train-bev", str(tmp_path / "c"), "--val-bev", str(tmp_path / "c"), "--val", str(fresh),
+              "--out", str(tmp_path / "run"), "--budget-min", "1"]
+    assert main(["--init", "none.pt", "--train", str(fresh), "--map-dropout", "1.5", *common]) == 2
+    assert "outside [0, 1]" in capsys.readouterr().err
+    if not (BUNDLE / "manifest.json").exists():
+        return
+    from bevloc_model.import_onnx import import_bundle
+
+    cfg, sd = import_bundle(BUNDLE, "matching")
+    init = tmp_path / "init.pt"
+    torch.save({"model_config": to_dict(cfg), "model": sd}, init)
+    stored = make_dataset(tmp_path / "stored", n=4, k=2, shard_size=4)
+    assert main(["--init", str(init), "--end-to-end", "--train", str(stored), "--val", str(fresh),
+                 "--out", str(tmp_path / "run"), "--budget-min", "1", "--map-dropout", "0.3"]) == 2
+    assert "needs fresh deviations" in capsys.readouterr().err
