@@ -1,10 +1,11 @@
 """Sparse maps for training: an encoder that leaves out part of a sample's map elements.
 
 Why: on Tokyo the error is where the map is sparse. Of the 846 mapped test pairs, the 71 with
-fewer than 8 boundaries and dividers in the tensor (intersection interiors, where only a far
-divider is mapped) have 0.23-0.38 m lateral MAE against 0.056-0.079 m for the rest, and carry 29 %
-of all lateral error (model/doc/experiments.md, "Where Tokyo's error is"). Every towns pair has
-boundaries on both sides, so the network never learned to localize from one or two lines.
+fewer than 8 boundaries and dividers in the tensor have 0.23-0.38 m lateral MAE against
+0.056-0.079 m for the rest, and carry 29 % of all lateral error (model/doc/experiments.md,
+"Where Tokyo's error is"). Where a town's map is sparse, so is what its cameras see (towns-val's
+pairs with 1-3 lines: 0.071 m); Tokyo's emptiest pairs see asphalt edges their map does not
+hold, a pairing the towns never show.
 
 `ElementDropout` wraps the map encoder (`shard_reader.Encoder`): with probability
 ``probability`` a pair keeps only a random share (uniform in ``keep``) of its margin map's
