@@ -479,7 +479,7 @@ def main(argv: list[str] | None = None) -> int:
               "give one cache per folder, in the same order", file=sys.stderr)
         return 2
     try:
-        dropout = ElementDropout(a.map_dropout, tuple(a.map_dropout_keep), a.seed) if a.map_dropout > 0 else None
+        dropout = ElementDropout(a.map_dropout, tuple(a.map_dropout_keep), a.seed) if a.map_dropout != 0 else None
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -332,8 +332,9 @@ def test_map_dropout_cuts_the_training_maps_and_is_refused_where_it_cannot_run(
     assert several > 0  # the synthetic maps hold several elements, so the cut is seen
     common = ["--train-bev", str(tmp_path / "c"), "--val-bev", str(tmp_path / "c"), "--val", str(fresh),
               "--out", str(tmp_path / "run"), "--budget-min", "1"]
-    assert main(["--init", "none.pt", "--train", str(fresh), "--map-dropout", "1.5", *common]) == 2
-    assert "outside [0, 1]" in capsys.readouterr().err
+    for bad in ("1.5", "-0.2"):
+        assert main(["--init", "none.pt", "--train", str(fresh), "--map-dropout", bad, *common]) == 2
+        assert "outside [0, 1]" in capsys.readouterr().err
     if not (BUNDLE / "manifest.json").exists():
         return
     from bevloc_model.import_onnx import import_bundle
