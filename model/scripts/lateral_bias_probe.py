@@ -17,13 +17,15 @@ import sys
 
 import numpy as np
 
+from map_class_counts import CLASS_ATTR, CLASSES
+
 X_M, Y_M = 30.0, 15.0  # the map tensor's half-ranges (docs/formats/map-tensor.md)
 LINE_CLASSES = 1  # boundary 0, divider 1
 
 
 def _lines(r: dict[str, np.ndarray], i: int) -> tuple[np.ndarray, np.ndarray]:
     m = r["map"][i].astype(np.float32)
-    keep = (r["vector_mask"][i] > 0.5) & (np.rint(m[..., 5] * 4).astype(int) <= LINE_CLASSES)
+    keep = (r["vector_mask"][i] > 0.5) & (np.rint(m[..., CLASS_ATTR] * (len(CLASSES) - 1)).astype(int) <= LINE_CLASSES)
     return m, keep
 
 
