@@ -225,6 +225,12 @@ class MatchingConfig:
     # and map_net) and twice the score MatMul and unfold (model/doc/experiments.md, "Sub-cell
     # shift phases"). (1, 1): whole cells only.
     shift_phases: tuple[int, int] = (1, 1)
+    # True: the phases' extra row and column past +shift (x = +2.25 m, y = +1.25 m with (2, 2)
+    # phases) are left out of the softmax, so the hypotheses are symmetric about the initial
+    # pose and a flat posterior reads as the initial pose, not +0.125 m ahead and left of it
+    # (model/doc/experiments.md, "A symmetric hypothesis set"). False: every hypothesis, the
+    # readout of the bundles shipped before it (their checkpoints' configs lack the key).
+    symmetric_shifts: bool = False
 
 
 @dataclass(frozen=True)

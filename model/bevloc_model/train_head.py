@@ -437,6 +437,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[],
                     help="model config override of a fresh head, e.g. matching.feat_dim=16 (not with --resume: "
                          "the checkpoint's config fixes its weights' shapes)")
+    ap.add_argument("--symmetric-shifts", action="store_true",
+                    help="read the softmax over the hypotheses symmetric about the initial pose "
+                         "(matching.symmetric_shifts; allowed with --resume: it changes no weight)")
     ap.add_argument("--train", required=True, nargs="+",
                     help="training set folder; several train as one set, e.g. the towns of two seeds, "
                          "so a resumed run adds data instead of replacing it")
@@ -504,6 +507,8 @@ def main(argv: list[str] | None = None) -> int:
         mc["pose_head"] = a.pose_head
     if a.view is not None and not a.resume:
         mc["view"] = a.view
+    if a.symmetric_shifts:
+        mc.setdefault("matching", {})["symmetric_shifts"] = True
     try:
         cfg: ModelConfig = model_config_from_dict(mc, f"{src}:model_config", parse_overrides(a.set))
     except ConfigError as e:

@@ -117,19 +117,22 @@ def test_paper_config_exports(tmp_path: Path) -> None:
     assert man["feature_map"]["shape"] == [1, 64, 17, 30]
 
 
-@pytest.mark.parametrize("phases", [(1, 1), (1, 2)])
-def test_an_ipm_model_exports_with_parity(tmp_path: Path, edge_cfg, synth_data: Path, phases: tuple[int, int]) -> None:
+@pytest.mark.parametrize("phases,symmetric", [((1, 1), False), ((1, 2), False), ((2, 2), True)])
+def test_an_ipm_model_exports_with_parity(tmp_path: Path, edge_cfg, synth_data: Path, phases: tuple[int, int],
+                                          symmetric: bool) -> None:
     """The IPM view (bevloc_model/ipm.py) through the same export: the view graph returns the
     feature maps stacked cell-major, the manifest names the view and the feature grid, and the
     golden tables are the IPM reference of each sample's rig and intrinsics. With sub-cell
-    phases too (one map branch per phase, a broadcast MatMul of the scores)."""
+    phases too (one map branch per phase, a broadcast MatMul of the scores), and with the
+    symmetric hypothesis set (a constant added to the scores)."""
     import dataclasses
 
     from bevloc_model.ipm import IpmSpec, ipm_tables_numpy
 
     torch.manual_seed(0)
     cfg = dataclasses.replace(edge_cfg, view="ipm", pose_head="matching",
-                              matching=dataclasses.replace(edge_cfg.matching, shift_phases=phases))
+                              matching=dataclasses.replace(edge_cfg.matching, shift_phases=phases,
+                                                           symmetric_shifts=symmetric))
     ck = tmp_path / "ipm.pt"
     save_atomic({**model_payload(build_model(cfg)), "kind": "model"}, ck)
     out = tmp_path / "exp"

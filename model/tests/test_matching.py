@@ -132,6 +132,50 @@ def test_a_phased_grid_is_a_finer_regular_grid_holding_zero() -> None:
     assert torch.allclose(w @ c, torch.tensor([[0.3, 0.6, math.radians(-0.2)], [-2.0, 1.25, 0.0]]), atol=1e-5)
 
 
+def _symmetric(cfg: ModelConfig, on: bool = True) -> ModelConfig:
+    return dataclasses.replace(cfg, matching=dataclasses.replace(cfg.matching, symmetric_shifts=on))
+
+
+@pytest.mark.parametrize("phases", [(1, 1), (1, 2), (2, 2)])
+def test_the_symmetric_grid_keeps_hypotheses_mirrored_about_zero(phases: tuple[int, int]) -> None:
+    g = Grid.of(_symmetric(_with_phases(_cfg(), phases)))
+    c, kept = g.coords(), g.kept()
+    assert kept.dtype == torch.bool and kept.shape == (g.hypotheses,)
+    k = c[kept]
+    assert torch.allclose(k.mean(0), torch.zeros(3), atol=1e-6)
+    assert torch.allclose(k.amin(0), -k.amax(0))
+    # Left out: exactly the phases' extra steps on the + side (none without phases).
+    assert int((~kept).sum()) == g.hypotheses - (2 * g.shift_rows * phases[0] + 1) * (
+        2 * g.shift_cols * phases[1] + 1) * g.yaw_steps
+    assert bool(Grid.of(_with_phases(_cfg(), phases)).kept().all())
+
+
+def test_a_flat_posterior_reads_as_the_initial_pose_on_the_symmetric_grid() -> None:
+    """Equal scores around the initial pose: the shipped (2, 2) grid's full mean is +0.125 m
+    ahead and left of it, the symmetric one's zero. A target past the + edge puts no weight on
+    a left-out hypothesis."""
+    cfg = _with_phases(_cfg(), (2, 2))
+    plain, sym = MatchingHead(cfg, 32).eval(), MatchingHead(_symmetric(cfg), 32).eval()
+    g = Grid.of(_symmetric(cfg))
+    assert plain.logit_mask is None and sym.logit_mask is not None
+    # Flat but for a hair's peak at zero, so the window is centred on the initial pose: the
+    # mass outside it reads the full mean, +0.125 m on x and y for the plain grid.
+    flat = torch.zeros(1, g.hypotheses)
+    flat[0, int(torch.nonzero((g.coords() == 0).all(1))[0])] = 1e-3
+    p_delta = plain.readout(flat, torch.zeros(1)).delta[0]
+    assert float(p_delta[0]) > 0.05 and float(p_delta[1]) > 0.05 and abs(float(p_delta[2])) < 1e-6
+    assert torch.allclose(sym.readout(flat + sym.logit_mask, torch.zeros(1)).delta, torch.zeros(1, 3), atol=1e-6)
+    # The head's own scores carry the mask: a left-out hypothesis gets no posterior weight.
+    m, vm = _map_tensor(_scene(), cfg)
+    with torch.no_grad():
+        out = sym(torch.randn(1, 32, cfg.bev.rows, cfg.bev.cols), m, torch.ones(1, cfg.map_elements), vm)
+    assert float(torch.softmax(out.logits, 1)[:, ~g.kept()].sum()) == 0.0
+    w = soft_target(g, torch.tensor([[5.0, 5.0, 0.0], [0.3, -0.7, 0.01]]))
+    assert float(w[:, ~g.kept()].abs().max()) == 0.0
+    assert torch.allclose(w.sum(1), torch.ones(2))
+    assert torch.allclose(w @ g.coords(), torch.tensor([[2.0, 1.0, 0.0], [0.3, -0.7, 0.01]]), atol=1e-5)
+
+
 def test_readout_interpolates_and_flat_posterior_has_large_sigma() -> None:
     cfg = _cfg()
     head = MatchingHead(cfg, 32).eval()
@@ -173,11 +217,11 @@ def test_head_runs_and_backpropagates() -> None:
     assert head.bev_net[0].weight.grad is not None and head.map_net[0].weight.grad is not None
 
 
-@pytest.mark.parametrize("phases", [(1, 1), (1, 2), (2, 2)])
-def test_training_and_export_forms_agree(phases: tuple[int, int]) -> None:
+@pytest.mark.parametrize("phases,symmetric", [((1, 1), False), ((1, 2), False), ((2, 2), False), ((2, 2), True)])
+def test_training_and_export_forms_agree(phases: tuple[int, int], symmetric: bool) -> None:
     """grid_sample + FFT + compacted splat (training) == Gather taps + unfold MatMul + dense
-    splat (the exported graph), with and without sub-cell phases."""
-    cfg = _with_phases(_cfg(), phases)
+    splat (the exported graph), with and without sub-cell phases and the symmetric grid."""
+    cfg = _symmetric(_with_phases(_cfg(), phases), symmetric)
     torch.manual_seed(0)
     head = MatchingHead(cfg, 32).eval()
     bev = torch.randn(2, 32, cfg.bev.rows, cfg.bev.cols)

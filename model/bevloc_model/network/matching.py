@@ -24,7 +24,8 @@ rotations, FFT for the correlation); ``model/tests/test_matching.py`` checks the
   sub-cell phases (``matching.shift_phases``, :class:`Grid`) the map is splatted and encoded
   once per phase d, ``M_d(p) = M(p + d)``, and each phase's correlation scores ``t + d``: the
   shipped (1, 2) scores lateral shifts every 0.25 m on 0.5 m cells.
-- the readout: softmax over all hypotheses; the pose is the posterior mean within
+- the readout: softmax over all hypotheses (with ``matching.symmetric_shifts``, over those
+  symmetric about the initial pose: :meth:`Grid.kept`); the pose is the posterior mean within
   +-``window`` cells of the peak (sub-cell precision, no pull towards the centre from far
   modes), blended with the full posterior mean by the mass outside the window; sigma is the
   full posterior's standard deviation per axis, times a per-axis scale
@@ -64,7 +65,9 @@ class Grid(NamedTuple):
     - 1) at which the map is splatted (exactly: the splat is analytic), so the whole-cell
     correlation of each phase's map features scores shifts on a grid ``phase_rows`` (x) and
     ``phase_cols`` (y) times finer than the BEV cell. The grid runs from ``-shift_rows`` cells to
-    ``shift_rows + (phase_rows - 1) / phase_rows`` (zero is always a hypothesis)."""
+    ``shift_rows + (phase_rows - 1) / phase_rows`` (zero is always a hypothesis); with
+    ``symmetric`` the hypotheses past ``+shift_rows`` (``+shift_cols``) are not kept
+    (:meth:`kept`), so the kept set is symmetric about zero."""
 
     shift_rows: int  # +- whole cells along x
     shift_cols: int  # +- whole cells along y
@@ -73,6 +76,7 @@ class Grid(NamedTuple):
     cell_m: float
     phase_rows: int = 1  # sub-cell steps per cell along x
     phase_cols: int = 1  # sub-cell steps per cell along y
+    symmetric: bool = False  # matching.symmetric_shifts
 
     @staticmethod
     def of(cfg: ModelConfig) -> "Grid":
@@ -81,7 +85,7 @@ class Grid(NamedTuple):
         half_yaw = math.radians(cfg.target_range[2])
         pr, pc = cfg.matching.shift_phases
         return Grid(int(round(cfg.target_range[0] / cell)), int(round(cfg.target_range[1] / cell)), steps,
-                    2.0 * half_yaw / (steps - 1), cell, int(pr), int(pc))
+                    2.0 * half_yaw / (steps - 1), cell, int(pr), int(pc), bool(cfg.matching.symmetric_shifts))
 
     @property
     def shifts(self) -> int:
@@ -124,6 +128,15 @@ class Grid(NamedTuple):
     def units(self) -> torch.Tensor:
         """[hypotheses, 3] the same in grid steps (integers: x steps, y steps, yaw steps)."""
         return torch.round(self.coords().double() / torch.tensor(self.steps(), dtype=torch.float64)).float()
+
+    def kept(self) -> torch.Tensor:
+        """bool [hypotheses]: the hypotheses the softmax reads. All of them, or with
+        ``symmetric`` those within +-shift cells on both axes: a phased grid otherwise reaches
+        (phases - 1) steps further on the + side than on the - side."""
+        u = self.units()
+        if not self.symmetric:
+            return torch.ones(len(u), dtype=torch.bool)
+        return (u[:, 0] <= self.shift_rows * self.phase_rows) & (u[:, 1] <= self.shift_cols * self.phase_cols)
 
 
 class MapSplat(nn.Module):
@@ -359,6 +372,7 @@ class MatchingHead(nn.Module):
     units: torch.Tensor
     sigma_scale: torch.Tensor
     sigma_floor: torch.Tensor
+    logit_mask: torch.Tensor | None
 
     def __init__(self, cfg: ModelConfig, bev_channels: int) -> None:
         super().__init__()
@@ -380,6 +394,11 @@ class MatchingHead(nn.Module):
         self.export_form = False
         self.register_buffer("coords", self.grid.coords(), persistent=False)
         self.register_buffer("units", self.grid.units(), persistent=False)
+        # Added to the scores: 0 where a hypothesis is kept, -1e4 where not (its softmax weight
+        # underflows to exactly 0, no inf - inf). None keeps the graph of the shipped bundles.
+        kept = self.grid.kept()
+        mask = None if bool(kept.all()) else torch.where(kept, 0.0, -1e4).float()
+        self.register_buffer("logit_mask", mask, persistent=False)
         # Score scale: correlations sum over N cells and D channels.
         self.log_temperature = nn.Parameter(torch.tensor(0.0))
         self.norm = 1.0 / math.sqrt(self.n * mc.feat_dim)
@@ -479,6 +498,8 @@ class MatchingHead(nn.Module):
     def forward(self, bev: torch.Tensor, m: torch.Tensor, element_mask: torch.Tensor,
                 vector_mask: torch.Tensor) -> MatchingOutput:
         logits = self.scores(self.bev_features(bev), self.map_features(m, vector_mask, element_mask))
+        if self.logit_mask is not None:
+            logits = logits + self.logit_mask
         return self.readout(logits, map_cue(m, vector_mask, element_mask))
 
 
@@ -487,7 +508,10 @@ def soft_target(grid: Grid, target: torch.Tensor) -> torch.Tensor:
     [B, hypotheses] (clamped into the grid: a deviation's inverse can reach a few cm past it)."""
     step = torch.tensor(grid.steps(), device=target.device, dtype=torch.float32)
     units = grid.units().to(target.device)  # [H, 3]
-    lo, hi = units.amin(0), units.amax(0)  # the grid's corners (a phased grid is not symmetric)
+    kept = units[grid.kept().to(target.device)]
+    # The kept grid's corners (a phased grid is not symmetric unless ``grid.symmetric``): a
+    # target clamped inside them puts no weight on a hypothesis the softmax does not read.
+    lo, hi = kept.amin(0), kept.amax(0)
     u = torch.clamp(target.float() / step, lo, hi)  # [B, 3] in grid steps
     w = torch.relu(1.0 - torch.abs(units.unsqueeze(0) - u.unsqueeze(1)))  # [B, H, 3]
     return w.prod(-1)
