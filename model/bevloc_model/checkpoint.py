@@ -86,3 +86,14 @@ def load_model(path: str | Path, map_location: str | torch.device = "cpu") -> tu
     except RuntimeError as e:
         raise CheckpointError(f"{path}: weights do not fit its model config ({e})") from None
     return model.eval(), ck
+
+
+def weights_misfit(cfg: ModelConfig, weights: dict[str, Any]) -> str | None:
+    """Why ``weights`` do not load strictly into the model ``cfg`` builds (other names or
+    shapes), or None when they do: the test that a config change (a readout key such as
+    ``matching.symmetric_shifts``) leaves a checkpoint's weights as they are."""
+    try:
+        build_model(cfg).load_state_dict(weights)
+    except RuntimeError as e:
+        return str(e).splitlines()[0] if str(e) else type(e).__name__
+    return None

@@ -118,6 +118,14 @@ class BevlocDataset(Dataset[dict[str, torch.Tensor]]):
         return {name: torch.from_numpy(np.asarray(a, order="C")) for name, a in it.items()}
 
 
+
+def dataset_for(cfg: Any, root: str | Path, **kw: Any) -> BevlocDataset:
+    """A dataset folder opened for a model (a ``ModelConfig``): refused unless its samples hold
+    the model's camera count and image size. ``kw``: the other BevlocDataset arguments."""
+    return BevlocDataset(root, expect_cams=cfg.input.n_cams,
+                         expect_image_hw=(cfg.input.image_h, cfg.input.image_w), **kw)
+
+
 class PairSampler(Sampler[tuple[int, int]]):
     """Yields (sample, key) pairs: each epoch a permutation of the samples, from a generator
     seeded by (seed, epoch). With ``k >= 1`` (fixed or stored deviations) each sample gets a

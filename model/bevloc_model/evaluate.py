@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from .checkpoint import CheckpointError, load_model
-from .data import BevlocDataset, DatasetError, all_pairs
+from .data import DatasetError, all_pairs, dataset_for
 from .inference import PairView, loader, predict
 from .manifest import command_line, write_json
 from .metrics import pose_errors, report, summarize
@@ -197,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
 
             cfg = model_config_from_dict(pair.manifest["model_config"], str(args.onnx / "manifest.json"))
             spec = view_spec(cfg)
-        ds = BevlocDataset(args.data, expect_cams=cfg.input.n_cams, expect_image_hw=(cfg.input.image_h, cfg.input.image_w))
+        ds = dataset_for(cfg, args.data)
     except (CheckpointError, DatasetError, OSError, json.JSONDecodeError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 1

@@ -32,7 +32,7 @@ from torch import nn
 
 from .checkpoint import CheckpointError, load_model
 from .config import ConfigError, load_model_config, parse_overrides
-from .data import BevlocDataset, DatasetError, all_pairs, read_index
+from .data import DatasetError, all_pairs, dataset_for, read_index
 from .fold import fold_input_norm
 from .manifest import build_manifest, publish, write_golden, write_json
 from .network import BevLocator, build_model
@@ -144,7 +144,7 @@ def sample_inputs(model: BevLocator, data: Path | None, count: int, seed: int) -
     cfg = model.cfg
     out = []
     if data is not None:
-        ds = BevlocDataset(data, expect_cams=cfg.input.n_cams, expect_image_hw=(cfg.input.image_h, cfg.input.image_w))
+        ds = dataset_for(cfg, data)
         for i, k in all_pairs(len(ds), ds.k, count)[:count]:
             it = ds[(i, k)]
             out.append({key: v.numpy() for key, v in it.items()})

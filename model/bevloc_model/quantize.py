@@ -6,11 +6,14 @@
 reads ``<export>/f32/`` and writes ``<export>/int8-qdq/`` and ``<export>/int8-qop/`` (same
 files as f32: trunk.onnx, view.onnx, head.onnx, manifest.json, golden.safetensors).
 
-Calibration: MinMax over ``--calib-samples`` real (sample, perturbation) pairs spread over the
-dataset: each camera image for the trunk, the f32 trunk's features for the view graph, and the
-head's real inputs (those features' top views fused with the sample's warp tables, and its map)
-for the head. Weights are int8 per channel, activations
-uint8 per tensor.
+Calibration: the activation ranges over ``--calib-samples`` real (sample, perturbation) pairs
+spread over the dataset: each camera image for the trunk, the f32 trunk's features for the view
+graph, and the head's real inputs (those features' top views fused with the sample's warp
+tables, and its map) for the head. ``--calib-method`` picks how a range is read from them:
+``minmax`` (the default: the extremes seen) or ``percentile`` (the central
+``--calib-percentile`` % of the values, both tails cut equally, from a 2,048-bin histogram). The ranges are collected in chunks of at most ``CHUNK`` inputs,
+so the histogram methods hold one chunk's intermediate tensors at a time, not the whole set's.
+Weights are int8 per channel, activations uint8 per tensor.
 
 Only Conv and weight MatMuls are quantized (see ``activation_matmuls`` and ``QUANT_OPS`` for
 why not the attention MatMuls and Gemm). Everything else (the Gather warp, LayerNorm,
@@ -24,10 +27,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType,
@@ -35,7 +39,7 @@ from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, 
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from .config import model_config_from_dict
-from .data import BevlocDataset, DatasetError, all_pairs
+from .data import BevlocDataset, DatasetError, all_pairs, dataset_for
 from .manifest import build_manifest, publish, write_golden, write_json
 from .onnx_runner import OnnxPair, session
 from .view_tables import ViewSpec, view_spec, view_tables
@@ -79,36 +83,60 @@ def posterior_matmuls(path: Path) -> list[str]:
 FORMATS = {"qdq": QuantFormat.QDQ, "qop": QuantFormat.QOperator}
 
 
+# No entropy: quantize_static passes no bin count to onnxruntime's entropy calibrator, whose
+# default (128 bins for 128 quantized bins) leaves it a single candidate, the full range, so it
+# wrote the MinMax graphs byte for byte.
+CALIB_METHODS = {"minmax": CalibrationMethod.MinMax, "percentile": CalibrationMethod.Percentile}
+# Calibration inputs per collection chunk: the histogram calibrators keep every intermediate
+# tensor of a chunk in memory (the trunk's, per camera image, are about 2.6 MB).
+CHUNK = 64
+
+
 class _Reader(CalibrationDataReader):
-    def __init__(self, feeds: Iterator[dict[str, np.ndarray]]) -> None:
-        self._it = feeds
+    """The calibration inputs as a list of items and the function that makes an item's feeds,
+    so that onnxruntime can collect them chunk by chunk (``set_range``, CalibStridedMinMax)."""
+
+    def __init__(self, items: list[Any], feeds: Callable[[Any], dict[str, np.ndarray]]) -> None:
+        self._items, self._feeds = items, feeds
+        self._it: Iterator[Any] = iter(items)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def set_range(self, start_index: int, end_index: int) -> None:
+        self._it = iter(self._items[start_index:end_index])
 
     def get_next(self) -> dict[str, np.ndarray] | None:
-        return next(self._it, None)
+        item = next(self._it, None)
+        return None if item is None else self._feeds(item)
+
+
+def chunk_size(n: int, most: int = CHUNK) -> int:
+    """The largest chunk of at most ``most`` inputs that divides ``n`` (onnxruntime's strided
+    collection refuses a remainder)."""
+    return max(d for d in range(1, min(n, most) + 1) if n % d == 0)
 
 
 def _samples(ds: BevlocDataset, n: int) -> list[tuple[int, int]]:
     return all_pairs(len(ds), ds.k, n)[:n]
 
 
-def trunk_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]]) -> Iterator[dict[str, np.ndarray]]:
-    for i, _ in pairs:
-        imgs = ds.read(i, ("images",))["images"]
-        for c in range(pair.n_cams):
-            yield {"image": pair.trunk_input(imgs[c])}
+def trunk_reader(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]]) -> _Reader:
+    """One input per camera image of each pair."""
+    return _Reader([(i, c) for i, _ in pairs for c in range(pair.n_cams)],
+                   lambda ic: {"image": pair.trunk_input(ds.read(ic[0], ("images",))["images"][ic[1]])})
 
 
-def view_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]]) -> Iterator[dict[str, np.ndarray]]:
-    for i, _ in pairs:
-        yield pair.view_feeds(pair.features(ds.read(i, ("images",))["images"]))
+def view_reader(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]]) -> _Reader:
+    return _Reader(list(pairs), lambda p: pair.view_feeds(pair.features(ds.read(p[0], ("images",))["images"])))
 
 
-def head_feeds(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], spec: ViewSpec
-               ) -> Iterator[dict[str, np.ndarray]]:
-    for p in pairs:
+def head_reader(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], spec: ViewSpec) -> _Reader:
+    def feeds(p: tuple[int, int]) -> dict[str, np.ndarray]:
         it = {k: v.numpy() for k, v in ds[p].items()}
         t = view_tables(spec, it["vehicle_from_camera"], it["intrinsics"])
-        yield pair.head_feeds(pair.features(it["images"]), t, it["map"], it["element_mask"], it["vector_mask"])
+        return pair.head_feeds(pair.features(it["images"]), t, it["map"], it["element_mask"], it["vector_mask"])
+    return _Reader(list(pairs), feeds)
 
 
 def trunk_matmuls(path: Path) -> list[str]:
@@ -124,8 +152,22 @@ def trunk_matmuls(path: Path) -> list[str]:
     return [n.name for n in g.node if n.op_type == "MatMul"] if path.name == "trunk.onnx" else []
 
 
-def quantize_one(src: Path, dst: Path, reader: CalibrationDataReader, fmt: QuantFormat) -> None:
+def quantizable_nodes(path: Path, exclude: list[str]) -> list[str]:
+    """The nodes of ``QUANT_OPS`` that are not excluded."""
+    import onnx
+
+    g = onnx.load(str(path), load_external_data=False).graph
+    return [n.name for n in g.node if n.op_type in QUANT_OPS and n.name not in exclude]
+
+
+def quantize_one(src: Path, dst: Path, reader: _Reader, fmt: QuantFormat, method: str = "minmax",
+                 percentile: float = 99.999) -> None:
     exclude = activation_matmuls(src) + posterior_matmuls(src) + trunk_matmuls(src)
+    if not quantizable_nodes(src, exclude):
+        # Nothing to quantize (the IPM view graph is reshapes and a transpose): the graph ships
+        # as it is (onnxruntime's histogram calibrators refuse a graph with nothing to calibrate).
+        shutil.copyfile(src, dst)
+        return
     with tempfile.TemporaryDirectory() as tmpd:
         pre = Path(tmpd) / "pre.onnx"
         # skip_optimization: onnxruntime's optimizer would fuse MatMul + Add into Gemm, which
@@ -140,8 +182,16 @@ def quantize_one(src: Path, dst: Path, reader: CalibrationDataReader, fmt: Quant
         quantize_static(str(pre), str(dst), reader, quant_format=fmt, per_channel=True, reduce_range=True,
                         activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                         op_types_to_quantize=QUANT_OPS, nodes_to_exclude=exclude,
-                        calibrate_method=CalibrationMethod.MinMax,
-                        extra_options={"ActivationSymmetric": False})
+                        calibrate_method=CALIB_METHODS[method],
+                        extra_options={"ActivationSymmetric": False, "CalibPercentile": percentile,
+                                       "CalibStridedMinMax": chunk_size(len(reader))})
+
+
+def calib_record(args: argparse.Namespace) -> dict[str, Any]:
+    out: dict[str, Any] = {"name": args.calib_method}
+    if args.calib_method == "percentile":
+        out["percentile"] = args.calib_percentile
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -149,6 +199,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--export", type=Path, required=True, help="folder holding f32/ (from bevloc_model.export)")
     ap.add_argument("--data", type=Path, required=True, help="calibration dataset folder (training data)")
     ap.add_argument("--calib-samples", type=int, default=256)
+    ap.add_argument("--calib-method", choices=sorted(CALIB_METHODS), default="minmax",
+                    help="how an activation's range is read from the calibration values")
+    ap.add_argument("--calib-percentile", type=float, default=99.999,
+                    help="percentile: the central share (%%) of the values the range keeps")
     ap.add_argument("--formats", nargs="+", choices=sorted(FORMATS), default=["qdq", "qop"])
     ap.add_argument("--check-samples", type=int, default=8, help="pairs for the int8-vs-f32 deviation check")
     args = ap.parse_args(argv)
@@ -161,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = model_config_from_dict(man["model_config"], str(f32 / "manifest.json"))
     spec = view_spec(cfg)
     try:
-        ds = BevlocDataset(args.data, expect_cams=cfg.input.n_cams, expect_image_hw=(cfg.input.image_h, cfg.input.image_w))
+        ds = dataset_for(cfg, args.data)
     except DatasetError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
@@ -173,9 +227,10 @@ def main(argv: list[str] | None = None) -> int:
         out = args.export / variant
         with tempfile.TemporaryDirectory(dir=args.export) as tmpd:
             tmp = Path(tmpd)
-            quantize_one(f32 / "trunk.onnx", tmp / "trunk.onnx", _Reader(trunk_feeds(ref, ds, calib)), FORMATS[name])
-            quantize_one(f32 / "view.onnx", tmp / "view.onnx", _Reader(view_feeds(ref, ds, calib)), FORMATS[name])
-            quantize_one(f32 / "head.onnx", tmp / "head.onnx", _Reader(head_feeds(ref, ds, calib, spec)), FORMATS[name])
+            how = {"method": args.calib_method, "percentile": args.calib_percentile}
+            quantize_one(f32 / "trunk.onnx", tmp / "trunk.onnx", trunk_reader(ref, ds, calib), FORMATS[name], **how)
+            quantize_one(f32 / "view.onnx", tmp / "view.onnx", view_reader(ref, ds, calib), FORMATS[name], **how)
+            quantize_one(f32 / "head.onnx", tmp / "head.onnx", head_reader(ref, ds, calib, spec), FORMATS[name], **how)
             q = OnnxPair(session(tmp / "trunk.onnx"), session(tmp / "view.onnx"), session(tmp / "head.onnx"),
                          ref.n_cams, ref.layout, man)
             diffs, golden_rows = [], []
@@ -205,9 +260,10 @@ def main(argv: list[str] | None = None) -> int:
                                           "cameras": man["rig"]["cameras"],
                                           "preprocess": man["normalization"].get("preprocess")}},
                                 parity, {"quantization": {"format": name, "ops": QUANT_OPS, "weights": "int8 per channel",
-                                                          "activations": "uint8 per tensor (MinMax)",
+                                                          "activations": f"uint8 per tensor ({args.calib_method})",
                                                           "calibration": {"data": str(args.data),
-                                                                          "pairs": len(calib)}},
+                                                                          "pairs": len(calib),
+                                                                          "method": calib_record(args)}},
                                          "macs": man.get("macs")})
             write_json(m2, tmp / "manifest.json")
             publish(tmp, out)

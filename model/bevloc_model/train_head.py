@@ -43,7 +43,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from .bev_cache import BevCache
-from .checkpoint import load_checkpoint, save_atomic
+from .checkpoint import load_checkpoint, save_atomic, weights_misfit
 from .ipm import IpmSpec, ipm_tables_numpy
 from .config import (ConfigError, LossConfig, ModelConfig, model_config_from_dict, parse_overrides,
                      to_dict)
@@ -435,11 +435,11 @@ def main(argv: list[str] | None = None) -> int:
                          "cache (bevloc_model.ipm_cache) as --train-bev and --val-bev")
     ap.add_argument("--resume", help="a last.pt or committed checkpoint to continue from")
     ap.add_argument("--set", action="append", default=[],
-                    help="model config override of a fresh head, e.g. matching.feat_dim=16 (not with --resume: "
-                         "the checkpoint's config fixes its weights' shapes)")
+                    help="model config override, e.g. matching.feat_dim=16 for a fresh head; with --resume "
+                         "only keys that leave every weight's name and shape as they are (a readout key)")
     ap.add_argument("--symmetric-shifts", action="store_true",
                     help="read the softmax over the hypotheses symmetric about the initial pose "
-                         "(matching.symmetric_shifts; allowed with --resume: it changes no weight)")
+                         "(the same as --set matching.symmetric_shifts=true)")
     ap.add_argument("--train", required=True, nargs="+",
                     help="training set folder; several train as one set, e.g. the towns of two seeds, "
                          "so a resumed run adds data instead of replacing it")
@@ -500,20 +500,26 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     ck = torch.load(src, map_location="cpu", weights_only=False) if not a.resume else load_checkpoint(src)
     mc = copy.deepcopy(ck["model_config"])
-    if a.set and a.resume:
-        print("error: --set changes a fresh head's config; a resumed run keeps its checkpoint's", file=sys.stderr)
-        return 2
     if a.pose_head is not None and not a.resume:
         mc["pose_head"] = a.pose_head
     if a.view is not None and not a.resume:
         mc["view"] = a.view
     if a.symmetric_shifts:
-        mc.setdefault("matching", {})["symmetric_shifts"] = True
+        a.set = [*a.set, "matching.symmetric_shifts=true"]
     try:
-        cfg: ModelConfig = model_config_from_dict(mc, f"{src}:model_config", parse_overrides(a.set))
+        overrides = parse_overrides(a.set)
+        cfg: ModelConfig = model_config_from_dict(mc, f"{src}:model_config", overrides)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if a.resume and a.set:
+        # A resumed run continues its checkpoint's weights (and optimizer state): only keys
+        # that keep every tensor's name and shape.
+        misfit = weights_misfit(cfg, ck["model"])
+        if misfit is not None:
+            print(f"error: --set {' '.join(a.set)} changes the weights of {src}, which --resume continues "
+                  f"({misfit}); start a fresh head with --init instead", file=sys.stderr)
+            return 2
     if a.end_to_end and (cfg.view != "ipm" or cfg.pose_head != "matching"):
         print(f"error: --end-to-end trains the IPM view's matching model; {src} is view {cfg.view}, "
               f"head {cfg.pose_head}", file=sys.stderr)

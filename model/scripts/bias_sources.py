@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from bevloc_model.checkpoint import load_model
-    from bevloc_model.data import BevlocDataset, all_pairs
+    from bevloc_model.data import all_pairs, dataset_for
     from bevloc_model.inference import PairView, loader
     from bevloc_model.metrics import pose_errors
 
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {a.checkpoint}: the study reads an IPM matching model, not view {cfg.view}, "
               f"head {cfg.pose_head}", file=sys.stderr)
         return 2
-    ds = BevlocDataset(a.data, expect_cams=cfg.input.n_cams, expect_image_hw=(cfg.input.image_h, cfg.input.image_w))
+    ds = dataset_for(cfg, a.data)
     cams = [str(c["name"]) for c in ds.reader.meta["cameras"]]
     b = cfg.bev
     zeroed = {k: torch.from_numpy((~r).astype(np.float32))

@@ -33,14 +33,14 @@ def predict_pairs(checkpoint: str, data: str, max_pairs: int | None) -> dict[str
     import torch
 
     from bevloc_model.checkpoint import load_model
-    from bevloc_model.data import BevlocDataset, all_pairs
+    from bevloc_model.data import all_pairs, dataset_for
     from bevloc_model.inference import PairView, loader, predict
     from bevloc_model.metrics import pose_errors
 
     torch.set_num_threads(2)
     model, _ = load_model(checkpoint)
     cfg = model.cfg
-    ds = BevlocDataset(data, expect_cams=cfg.input.n_cams, expect_image_hw=(cfg.input.image_h, cfg.input.image_w))
+    ds = dataset_for(cfg, data)
     pairs = all_pairs(len(ds), ds.k, max_pairs)
     out = predict(model, loader(PairView(ds, pairs), 16, 1), torch.device("cpu"), False)
     maps, emask, vmask = [], [], []

@@ -28,9 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", required=True, help="KEY=VALUE of the model config")
     a = ap.parse_args(argv)
 
-    from bevloc_model.checkpoint import CheckpointError, load_checkpoint, save_atomic
+    from bevloc_model.checkpoint import CheckpointError, load_checkpoint, save_atomic, weights_misfit
     from bevloc_model.config import ConfigError, apply_overrides, model_config_from_dict, parse_overrides
-    from bevloc_model.network import build_model
 
     try:
         ck = load_checkpoint(a.checkpoint)
@@ -41,10 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     except (CheckpointError, ConfigError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    try:
-        build_model(cfg).load_state_dict(ck["model"])
-    except RuntimeError as e:
-        print(f"error: {a.checkpoint}: its weights do not load under {a.set} ({e})", file=sys.stderr)
+    misfit = weights_misfit(cfg, ck["model"])
+    if misfit is not None:
+        print(f"error: {a.checkpoint}: its weights do not load under {a.set} ({misfit})", file=sys.stderr)
         return 1
     out = {k: v for k, v in ck.items() if k not in ("format", "version")}
     out["model_config"] = mc

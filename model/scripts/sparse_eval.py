@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from bevloc_model.checkpoint import load_model
-    from bevloc_model.data import BevlocDataset, all_pairs
+    from bevloc_model.data import all_pairs, dataset_for
     from bevloc_model.inference import PairView, loader, predict
     from bevloc_model.map_dropout import ElementDropout
     from bevloc_model.metrics import pose_errors
@@ -45,8 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    ds = BevlocDataset(a.data, expect_cams=cfg.input.n_cams, expect_image_hw=(cfg.input.image_h, cfg.input.image_w),
-                       deviations="fixed", encoder=enc)
+    ds = dataset_for(cfg, a.data, deviations="fixed", encoder=enc)
     out = predict(model, loader(PairView(ds, all_pairs(len(ds), ds.k, a.pairs)), 16, 1), torch.device("cpu"), False)
     e = np.abs(pose_errors(out["delta"], out["target"]))
     m = out["mapped"].astype(bool)

@@ -15,6 +15,7 @@ from bevloc_model.export import main as export_main
 from bevloc_model.network import build_model
 from bevloc_model.onnx_runner import OnnxPair
 from bevloc_model.prune import main as prune_main
+from bevloc_model import quantize
 from bevloc_model.quantize import main as quantize_main
 from bevloc_model.warp import warp_tables_numpy
 
@@ -105,6 +106,52 @@ def test_prune_then_export_and_int8(tmp_path: Path, tiny_ckpt: Path, synth_data:
         assert man["parity"]["max_abs_delta_diff"] < 0.5
         split_errs, _ = check_artifacts.check_split(out / variant, man, OnnxPair.open(out / variant))
         assert split_errs == [], split_errs
+
+
+def _activation_scales(path: Path) -> dict[str, float]:
+    """The scalar scales of a QOperator graph by name (weights are per channel, so vectors)."""
+    g = onnx.load(str(path)).graph
+    out = {}
+    for init in g.initializer:
+        v = onnx.numpy_helper.to_array(init)
+        if init.name.endswith("_scale") and v.size == 1:
+            out[init.name] = float(v)
+    return out
+
+
+def test_int8_percentile_calibration_narrows_activation_ranges(tmp_path: Path, tiny_ckpt: Path,
+                                                               synth_data: Path) -> None:
+    """--calib-method percentile cuts the tails: no activation range wider than MinMax's on the
+    same calibration inputs, some narrower, and the manifest says which method made it."""
+    scales = {}
+    for method in ("minmax", "percentile"):
+        out = tmp_path / method
+        assert export_main(["--checkpoint", str(tiny_ckpt), "--data", str(synth_data), "--out", str(out),
+                            "--parity-samples", "1"]) == 0
+        assert quantize_main(["--export", str(out), "--data", str(synth_data), "--calib-samples", "4",
+                              "--check-samples", "1", "--formats", "qop", "--calib-method", method,
+                              "--calib-percentile", "99.0"]) == 0
+        man = json.loads((out / "int8-qop" / "manifest.json").read_text())
+        assert man["quantization"]["calibration"]["method"]["name"] == method
+        scales[method] = _activation_scales(out / "int8-qop" / "trunk.onnx")
+    mm, pc = scales["minmax"], scales["percentile"]
+    assert mm.keys() == pc.keys() and mm
+    assert all(pc[k] <= mm[k] * (1 + 1e-6) for k in mm)
+    assert any(pc[k] < mm[k] * 0.99 for k in mm)
+
+
+def test_calibration_reader_chunks() -> None:
+    """The reader onnxruntime collects chunk by chunk: its length, a range, and a chunk size
+    that divides the input count (the strided collection refuses a remainder)."""
+    r = quantize._Reader(list(range(10)), lambda i: {"x": np.full(1, i, np.float32)})
+    assert len(r) == 10
+    r.set_range(start_index=4, end_index=7)
+    got = []
+    while (f := r.get_next()) is not None:
+        got.append(int(f["x"][0]))
+    assert got == [4, 5, 6]
+    assert quantize.chunk_size(1536) == 64 and quantize.chunk_size(96) == 48
+    assert quantize.chunk_size(7) == 7 and quantize.chunk_size(67) == 1
 
 
 def test_paper_config_exports(tmp_path: Path) -> None:

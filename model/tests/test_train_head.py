@@ -137,7 +137,7 @@ def test_sigma_scale_gives_one_sigma_coverage_with_and_without_a_cue() -> None:
 
 
 @pytest.mark.skipif(not (BUNDLE / "manifest.json").exists(), reason="no shipped f32 bundle")
-def test_set_widens_a_fresh_head_and_is_refused_on_resume(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_set_widens_a_fresh_head_and_on_resume_only_keeps_weights(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from bevloc_model.import_onnx import import_bundle
 
     cfg, sd = import_bundle(BUNDLE, "matching")
@@ -155,9 +155,16 @@ def test_set_widens_a_fresh_head_and_is_refused_on_resume(tmp_path: Path, capsys
     assert best["model_config"]["matching"]["bev_channels"] == [24, 24]
     assert best["model"]["head.matching.bev_net.3.weight"].shape == (24, 24, 3, 3)
     assert best["model"]["head.matching.map_net.2.weight"].shape == (8, 8, 3, 3)
-    # The widths are the checkpoint's on a resume: --set there is an error, not ignored.
-    assert main(["--resume", str(out / "last.pt"), *wide, *common]) == 2
-    assert "--set changes a fresh head" in capsys.readouterr().err
+    # The widths are the checkpoint's on a resume: a --set there that changes a weight's shape
+    # is an error, not ignored; one that keeps every weight (a readout key) carries on.
+    narrow = ["--set", "matching.bev_channels=[16, 16]"]
+    assert main(["--resume", str(out / "last.pt"), *narrow, *common]) == 2
+    assert "changes the weights" in capsys.readouterr().err
+    resumed = [*common[:-1], "4"]  # two samples more than the checkpoint's
+    assert main(["--resume", str(out / "last.pt"), "--set", "matching.symmetric_shifts=true", *resumed]) == 0
+    last = load_checkpoint(out / "last.pt")
+    assert last["model_config"]["matching"]["symmetric_shifts"] is True
+    assert last["model_config"]["matching"]["bev_channels"] == [24, 24]
     assert main(["--init", str(init), "--set", "matching.feat_dims=4", *common]) == 2
     assert "feat_dims" in capsys.readouterr().err
 

@@ -129,11 +129,12 @@ class Grid(NamedTuple):
         """[hypotheses, 3] the same in grid steps (integers: x steps, y steps, yaw steps)."""
         return torch.round(self.coords().double() / torch.tensor(self.steps(), dtype=torch.float64)).float()
 
-    def kept(self) -> torch.Tensor:
+    def kept(self, units: torch.Tensor | None = None) -> torch.Tensor:
         """bool [hypotheses]: the hypotheses the softmax reads. All of them, or with
         ``symmetric`` those within +-shift cells on both axes: a phased grid otherwise reaches
-        (phases - 1) steps further on the + side than on the - side."""
-        u = self.units()
+        (phases - 1) steps further on the + side than on the - side. ``units``: this grid's
+        :meth:`units` when the caller has them already (the loss, every training step)."""
+        u = self.units() if units is None else units
         if not self.symmetric:
             return torch.ones(len(u), dtype=torch.bool)
         return (u[:, 0] <= self.shift_rows * self.phase_rows) & (u[:, 1] <= self.shift_cols * self.phase_cols)
@@ -508,7 +509,7 @@ def soft_target(grid: Grid, target: torch.Tensor) -> torch.Tensor:
     [B, hypotheses] (clamped into the grid: a deviation's inverse can reach a few cm past it)."""
     step = torch.tensor(grid.steps(), device=target.device, dtype=torch.float32)
     units = grid.units().to(target.device)  # [H, 3]
-    kept = units[grid.kept().to(target.device)]
+    kept = units[grid.kept(units)]
     # The kept grid's corners (a phased grid is not symmetric unless ``grid.symmetric``): a
     # target clamped inside them puts no weight on a hypothesis the softmax does not read.
     lo, hi = kept.amin(0), kept.amax(0)

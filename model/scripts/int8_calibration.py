@@ -1,0 +1,131 @@
+"""Choose the int8 calibration on held-out towns, not on Tokyo (model/doc/experiments.md,
+"int8 calibration on towns-val").
+
+    python model/scripts/int8_calibration.py --export runs/ship-edge --calib data/towns-train-s101 \
+        --val data/towns-val --pairs 400 --out runs/int8-study \
+        --variants minmax:256 percentile:256:99.999
+
+Each variant ``METHOD:PAIRS[:PERCENTILE]`` is a QOperator quantization of ``<export>/f32`` (the
+shipped format, ``bevloc_model.quantize``) written to ``<out>/<variant>/``; every one is then run
+through onnxruntime on the same evenly spread ``--pairs`` of ``--val`` beside f32. Printed per
+variant: the MAE per axis against the truth and the mean |int8 - f32| of the pose per axis
+(the quantization's own error, which 400 pairs measure far more tightly than the MAE).
+``--attribute`` also runs the first variant with only one of its three graphs int8 (the
+others f32), which shows which graph carries the quantization error. The table goes to
+``<out>/summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bevloc_model.config import model_config_from_dict
+from bevloc_model.data import BevlocDataset, all_pairs, dataset_for
+from bevloc_model.metrics import pose_errors, summarize
+from bevloc_model.onnx_runner import OnnxPair
+from bevloc_model.view_tables import ViewSpec, view_spec, view_tables
+
+GRAPHS = ("trunk", "view", "head")
+
+
+def parse_variant(text: str) -> dict[str, Any]:
+    """``minmax:256``, ``percentile:256:99.99`` -> method, pairs, percentile."""
+    parts = text.split(":")
+    if len(parts) not in (2, 3) or not parts[1].isdigit() or (len(parts) == 3) != (parts[0] == "percentile"):
+        raise argparse.ArgumentTypeError(f"variant {text!r}: expected METHOD:PAIRS, or percentile:PAIRS:PCT")
+    return {"name": text.replace(":", "-"), "method": parts[0], "pairs": int(parts[1]),
+            "percentile": float(parts[2]) if len(parts) == 3 else 99.999}
+
+
+def mixed(f32: OnnxPair, q: OnnxPair, int8_graphs: tuple[str, ...]) -> OnnxPair:
+    """f32's sessions with the graphs named in ``int8_graphs`` taken from ``q``."""
+    sess = {g: getattr(q if g in int8_graphs else f32, g) for g in GRAPHS}
+    return OnnxPair(sess["trunk"], sess["view"], sess["head"], f32.n_cams, f32.layout, f32.manifest)
+
+
+def deltas(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], spec: ViewSpec) -> np.ndarray:
+    out = []
+    for p in pairs:
+        it = {k: v.numpy() for k, v in ds[p].items()}
+        t = view_tables(spec, it["vehicle_from_camera"], it["intrinsics"])
+        out.append(pair.delta(pair.head_feeds(pair.features(it["images"]), t, it["map"], it["element_mask"],
+                                              it["vector_mask"])))
+    return np.stack(out).reshape(len(pairs), 3)
+
+
+def row(name: str, d: np.ndarray, d_f32: np.ndarray, target: np.ndarray, seconds: float) -> dict[str, Any]:
+    s = summarize(pose_errors(d, target))
+    dev = np.abs(d - d_f32).mean(0)
+    return {"variant": name, "lon_mae": s["lon_mae"], "lat_mae": s["lat_mae"], "yaw_mae": s["yaw_mae"],
+            "lon_p90": s["lon_p90"], "lat_p90": s["lat_p90"], "yaw_p90": s["yaw_p90"],
+            "dev_lon": float(dev[0]), "dev_lat": float(dev[1]), "dev_yaw_deg": float(np.degrees(dev[2])),
+            "seconds": round(seconds, 1)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from bevloc_model.quantize import main as quantize_main
+
+    ap = argparse.ArgumentParser(description="int8 calibrations compared on held-out towns")
+    ap.add_argument("--export", type=Path, required=True, help="folder holding f32/")
+    ap.add_argument("--calib", type=Path, required=True, help="calibration (training) dataset")
+    ap.add_argument("--val", type=Path, required=True, help="held-out dataset the variants are compared on")
+    ap.add_argument("--pairs", type=int, default=400)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--variants", type=parse_variant, nargs="+", required=True)
+    ap.add_argument("--attribute", action="store_true", help="the first variant one graph at a time")
+    args = ap.parse_args(argv)
+    f32_dir = args.export / "f32"
+    f32 = OnnxPair.open(f32_dir)
+    cfg = model_config_from_dict(f32.manifest["model_config"], str(f32_dir / "manifest.json"))
+    spec = view_spec(cfg)
+    ds = dataset_for(cfg, args.val)
+    pairs = all_pairs(len(ds), ds.k, args.pairs)
+    target = np.stack([ds[p]["target"].numpy() for p in pairs])
+    t0 = time.time()
+    d_f32 = deltas(f32, ds, pairs, spec)
+    rows = [row("f32", d_f32, d_f32, target, time.time() - t0)]
+    print(json.dumps(rows[-1]), flush=True)
+    for k, v in enumerate(args.variants):
+        vdir = args.out / v["name"]
+        vdir.mkdir(parents=True, exist_ok=True)
+        (vdir / "f32").unlink(missing_ok=True)
+        (vdir / "f32").symlink_to(f32_dir.resolve())
+        t0 = time.time()
+        rc = quantize_main(["--export", str(vdir), "--data", str(args.calib), "--calib-samples", str(v["pairs"]),
+                            "--calib-method", v["method"], "--calib-percentile", str(v["percentile"]),
+                            "--formats", "qop"])
+        if rc != 0:
+            print(f"error: quantization {v['name']} failed", file=sys.stderr)
+            return rc
+        t_quant = time.time() - t0
+        q = OnnxPair.open(vdir / "int8-qop")
+        combos: list[tuple[str, tuple[str, ...]]] = [(v["name"], GRAPHS)]
+        if args.attribute and k == 0:
+            combos += [(f"{v['name']} ({g} int8 only)", (g,)) for g in GRAPHS]
+        for name, graphs in combos:
+            t0 = time.time()
+            r = row(name, deltas(mixed(f32, q, graphs), ds, pairs, spec), d_f32, target, time.time() - t0)
+            r["quantize_seconds"] = round(t_quant, 1)
+            rows.append(r)
+            print(json.dumps(rows[-1]), flush=True)
+    summary = {"export": str(args.export), "calib": str(args.calib), "val": str(args.val), "pairs": len(pairs),
+               "command": " ".join(["python", "model/scripts/int8_calibration.py", *(argv or sys.argv[1:])]),
+               "rows": rows}
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    print("| variant | lat MAE | lon MAE | yaw MAE (deg) | mean abs int8-f32 lat | lon | yaw (deg) |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['variant']} | {r['lat_mae']:.4f} | {r['lon_mae']:.4f} | {r['yaw_mae']:.4f} | {r['dev_lat']:.4f} | "
+              f"{r['dev_lon']:.4f} | {r['dev_yaw_deg']:.4f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
