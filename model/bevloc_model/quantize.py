@@ -88,7 +88,8 @@ FORMATS = {"qdq": QuantFormat.QDQ, "qop": QuantFormat.QOperator}
 # wrote the MinMax graphs byte for byte.
 CALIB_METHODS = {"minmax": CalibrationMethod.MinMax, "percentile": CalibrationMethod.Percentile}
 # Calibration inputs per collection chunk: the histogram calibrators keep every intermediate
-# tensor of a chunk in memory (the trunk's, per camera image, are about 2.6 MB).
+# tensor of a chunk in memory (the trunk's 21 calibrated tensors hold 3.0 MB per camera image,
+# by onnx shape inference on the edge export).
 CHUNK = 64
 
 
