@@ -10,10 +10,15 @@ Calibration: the activation ranges over ``--calib-samples`` real (sample, pertur
 spread over the dataset: each camera image for the trunk, the f32 trunk's features for the view
 graph, and the head's real inputs (those features' top views fused with the sample's warp
 tables, and its map) for the head. ``--calib-method`` picks how a range is read from them:
-``minmax`` (the default: the extremes seen) or ``percentile`` (the central
-``--calib-percentile`` % of the values, both tails cut equally, from a 2,048-bin histogram). The ranges are collected in chunks of at most ``CHUNK`` inputs,
-so the histogram methods hold one chunk's intermediate tensors at a time, not the whole set's.
-Weights are int8 per channel, activations uint8 per tensor.
+``percentile`` (the default: the central ``--calib-percentile`` % of the values, 99.999, both
+tails cut equally, from a 2,048-bin histogram) or ``minmax`` (the extremes seen; the bundles
+up to G). Chosen on held-out towns, not on Tokyo (``model/scripts/int8_calibration.py``,
+model/doc/experiments.md "int8 calibration on held-out towns"): over 600 towns-val pairs the
+percentile graphs' pose lies closer to f32's on every axis (mean |int8 - f32| lateral 8.1 mm
+against MinMax's 10.1, longitudinal 32 against 39 mm, yaw 0.027 against 0.031 deg). The
+ranges are collected in chunks of at most ``CHUNK`` inputs, so the histogram holds one
+chunk's intermediate tensors at a time, not the whole set's. Weights are int8 per channel,
+activations uint8 per tensor.
 
 Only Conv and weight MatMuls are quantized (see ``activation_matmuls`` and ``QUANT_OPS`` for
 why not the attention MatMuls and Gemm). Everything else (the Gather warp, LayerNorm,
@@ -200,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--export", type=Path, required=True, help="folder holding f32/ (from bevloc_model.export)")
     ap.add_argument("--data", type=Path, required=True, help="calibration dataset folder (training data)")
     ap.add_argument("--calib-samples", type=int, default=256)
-    ap.add_argument("--calib-method", choices=sorted(CALIB_METHODS), default="minmax",
+    ap.add_argument("--calib-method", choices=sorted(CALIB_METHODS), default="percentile",
                     help="how an activation's range is read from the calibration values")
     ap.add_argument("--calib-percentile", type=float, default=99.999,
                     help="percentile: the central share (%%) of the values the range keeps")
