@@ -36,7 +36,7 @@ import shutil
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType,
@@ -166,9 +166,17 @@ def quantizable_nodes(path: Path, exclude: list[str]) -> list[str]:
     return [n.name for n in g.node if n.op_type in QUANT_OPS and n.name not in exclude]
 
 
+def always_float(path: Path) -> list[str]:
+    """The Conv and MatMul nodes of a graph that are never quantized (the three kinds above)."""
+    return activation_matmuls(path) + posterior_matmuls(path) + trunk_matmuls(path)
+
+
 def quantize_one(src: Path, dst: Path, reader: _Reader, fmt: QuantFormat, method: str = "minmax",
-                 percentile: float = 99.999) -> None:
-    exclude = activation_matmuls(src) + posterior_matmuls(src) + trunk_matmuls(src)
+                 percentile: float = 99.999, keep_float: Sequence[str] = (), cache: Path | None = None) -> None:
+    """``keep_float``: more node names to leave float (``--keep-float``); ``cache``: a file of
+    this graph's calibration ranges, written on the first call and read on the next ones (the
+    ranges do not depend on which nodes are then quantized)."""
+    exclude = always_float(src) + list(keep_float)
     if not quantizable_nodes(src, exclude):
         # Nothing to quantize (the IPM view graph is reshapes and a transpose): the graph ships
         # as it is (onnxruntime's histogram calibrators refuse a graph with nothing to calibrate).
@@ -190,7 +198,8 @@ def quantize_one(src: Path, dst: Path, reader: _Reader, fmt: QuantFormat, method
                         op_types_to_quantize=QUANT_OPS, nodes_to_exclude=exclude,
                         calibrate_method=CALIB_METHODS[method],
                         extra_options={"ActivationSymmetric": False, "CalibPercentile": percentile,
-                                       "CalibStridedMinMax": chunk_size(len(reader))})
+                                       "CalibStridedMinMax": chunk_size(len(reader))},
+                        calibration_cache_path=cache)
 
 
 def calib_record(args: argparse.Namespace) -> dict[str, Any]:
@@ -211,6 +220,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="percentile: the central share (%%) of the values the range keeps")
     ap.add_argument("--formats", nargs="+", choices=sorted(FORMATS), default=["qdq", "qop"])
     ap.add_argument("--check-samples", type=int, default=8, help="pairs for the int8-vs-f32 deviation check")
+    ap.add_argument("--keep-float", nargs="+", default=[], metavar="NODE",
+                    help="Conv or MatMul node names (of any graph) to leave float")
+    ap.add_argument("--calib-cache", type=Path, default=None,
+                    help="folder of calibration ranges kept between runs on the same export, data, method and "
+                         "pairs (a study's: int8_calibration.py); nothing is checked but the method")
     args = ap.parse_args(argv)
     f32 = args.export / "f32"
     try:
@@ -225,6 +239,11 @@ def main(argv: list[str] | None = None) -> int:
     except DatasetError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
+    known = {n for g in ("trunk", "view", "head") for n in quantizable_nodes(f32 / f"{g}.onnx", [])}
+    unknown = [n for n in args.keep_float if n not in known]
+    if unknown:
+        print(f"error: --keep-float {unknown}: no Conv or MatMul of that name in {f32}", file=sys.stderr)
+        return 2
     ref = OnnxPair.open(f32)
     calib = _samples(ds, args.calib_samples)
     check = [(i, k) for i, k in _samples(ds, args.check_samples)]
@@ -233,10 +252,16 @@ def main(argv: list[str] | None = None) -> int:
         out = args.export / variant
         with tempfile.TemporaryDirectory(dir=args.export) as tmpd:
             tmp = Path(tmpd)
-            how = {"method": args.calib_method, "percentile": args.calib_percentile}
-            quantize_one(f32 / "trunk.onnx", tmp / "trunk.onnx", trunk_reader(ref, ds, calib), FORMATS[name], **how)
-            quantize_one(f32 / "view.onnx", tmp / "view.onnx", view_reader(ref, ds, calib), FORMATS[name], **how)
-            quantize_one(f32 / "head.onnx", tmp / "head.onnx", head_reader(ref, ds, calib, spec), FORMATS[name], **how)
+            how: dict[str, Any] = {"method": args.calib_method, "percentile": args.calib_percentile,
+                                   "keep_float": args.keep_float}
+            readers = {"trunk": trunk_reader(ref, ds, calib), "view": view_reader(ref, ds, calib),
+                       "head": head_reader(ref, ds, calib, spec)}
+            for graph, reader in readers.items():
+                cache = None
+                if args.calib_cache is not None:
+                    args.calib_cache.mkdir(parents=True, exist_ok=True)
+                    cache = args.calib_cache / f"{graph}.json"
+                quantize_one(f32 / f"{graph}.onnx", tmp / f"{graph}.onnx", reader, FORMATS[name], cache=cache, **how)
             q = OnnxPair(session(tmp / "trunk.onnx"), session(tmp / "view.onnx"), session(tmp / "head.onnx"),
                          ref.n_cams, ref.layout, man)
             diffs, golden_rows = [], []
@@ -267,6 +292,7 @@ def main(argv: list[str] | None = None) -> int:
                                           "preprocess": man["normalization"].get("preprocess")}},
                                 parity, {"quantization": {"format": name, "ops": QUANT_OPS, "weights": "int8 per channel",
                                                           "activations": f"uint8 per tensor ({args.calib_method})",
+                                                          "float_nodes": args.keep_float,
                                                           "calibration": {"data": str(args.data),
                                                                           "pairs": len(calib),
                                                                           "method": calib_record(args)}},

@@ -11,7 +11,10 @@ through onnxruntime on the same evenly spread ``--pairs`` of ``--val`` beside f3
 variant: the MAE per axis against the truth and the mean |int8 - f32| of the pose per axis
 (the quantization's own error, which 400 pairs measure far more tightly than the MAE).
 ``--attribute`` also runs the first variant with only one of its three graphs int8 (the
-others f32), which shows which graph carries the quantization error. The table goes to
+others f32), which shows which graph carries the quantization error; ``--single-nodes`` runs it
+with only one quantized node int8 at a time (the others float; the calibration ranges computed
+once, ``quantize --calib-cache``), which shows which layer does; ``--keep-float-sets`` runs it
+with each given comma-separated set of nodes left float. The table goes to
 ``<out>/summary.json``.
 """
 
@@ -70,6 +73,7 @@ def row(name: str, d: np.ndarray, d_f32: np.ndarray, target: np.ndarray, seconds
 
 
 def main(argv: list[str] | None = None) -> int:
+    from bevloc_model.quantize import always_float, quantizable_nodes
     from bevloc_model.quantize import main as quantize_main
 
     ap = argparse.ArgumentParser(description="int8 calibrations compared on held-out towns")
@@ -80,6 +84,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--variants", type=parse_variant, nargs="+", required=True)
     ap.add_argument("--attribute", action="store_true", help="the first variant one graph at a time")
+    ap.add_argument("--single-nodes", action="store_true", help="the first variant one quantized node at a time")
+    ap.add_argument("--keep-float-sets", nargs="+", default=[], metavar="NODE,NODE",
+                    help="the first variant with each set of nodes left float")
     args = ap.parse_args(argv)
     f32_dir = args.export / "f32"
     f32 = OnnxPair.open(f32_dir)
@@ -92,29 +99,44 @@ def main(argv: list[str] | None = None) -> int:
     d_f32 = deltas(f32, ds, pairs, spec)
     rows = [row("f32", d_f32, d_f32, target, time.time() - t0)]
     print(json.dumps(rows[-1]), flush=True)
-    for k, v in enumerate(args.variants):
-        vdir = args.out / v["name"]
+    def quantized(v: dict[str, Any], name: str, keep_float: list[str]) -> tuple[OnnxPair, float]:
+        vdir = args.out / name
         vdir.mkdir(parents=True, exist_ok=True)
         (vdir / "f32").unlink(missing_ok=True)
         (vdir / "f32").symlink_to(f32_dir.resolve())
         t0 = time.time()
         rc = quantize_main(["--export", str(vdir), "--data", str(args.calib), "--calib-samples", str(v["pairs"]),
                             "--calib-method", v["method"], "--calib-percentile", str(v["percentile"]),
-                            "--formats", "qop"])
+                            "--formats", "qop", "--calib-cache", str(args.out / v["name"] / "calib-cache"),
+                            *(["--keep-float", *keep_float] if keep_float else [])])
         if rc != 0:
-            print(f"error: quantization {v['name']} failed", file=sys.stderr)
-            return rc
-        t_quant = time.time() - t0
-        q = OnnxPair.open(vdir / "int8-qop")
-        combos: list[tuple[str, tuple[str, ...]]] = [(v["name"], GRAPHS)]
-        if args.attribute and k == 0:
-            combos += [(f"{v['name']} ({g} int8 only)", (g,)) for g in GRAPHS]
-        for name, graphs in combos:
-            t0 = time.time()
-            r = row(name, deltas(mixed(f32, q, graphs), ds, pairs, spec), d_f32, target, time.time() - t0)
-            r["quantize_seconds"] = round(t_quant, 1)
-            rows.append(r)
-            print(json.dumps(rows[-1]), flush=True)
+            raise SystemExit(f"error: quantization {name} failed")
+        return OnnxPair.open(vdir / "int8-qop"), time.time() - t0
+
+    def measure(name: str, pair: OnnxPair, t_quant: float, **extra: Any) -> None:
+        t0 = time.time()
+        r = row(name, deltas(pair, ds, pairs, spec), d_f32, target, time.time() - t0)
+        r.update({"quantize_seconds": round(t_quant, 1), **extra})
+        rows.append(r)
+        print(json.dumps(rows[-1]), flush=True)
+
+    for k, v in enumerate(args.variants):
+        q, t_quant = quantized(v, v["name"], [])
+        measure(v["name"], q, t_quant)
+        if k != 0:
+            continue
+        if args.attribute:
+            for g in GRAPHS:
+                measure(f"{v['name']} ({g} int8 only)", mixed(f32, q, (g,)), 0.0)
+        nodes = [n for g in GRAPHS for n in quantizable_nodes(f32_dir / f"{g}.onnx", always_float(f32_dir / f"{g}.onnx"))]
+        if args.single_nodes:
+            for j, node in enumerate(nodes):
+                pq, tq = quantized(v, f"{v['name']}-only-{j}", [n for n in nodes if n != node])
+                measure(f"{v['name']} (only {node} int8)", pq, tq, int8_nodes=[node])
+        for j, text in enumerate(args.keep_float_sets):
+            keep = [n for n in text.split(",") if n]
+            pq, tq = quantized(v, f"{v['name']}-float-{j}", keep)
+            measure(f"{v['name']} ({len(keep)} nodes float)", pq, tq, float_nodes=keep)
     summary = {"export": str(args.export), "calib": str(args.calib), "val": str(args.val), "pairs": len(pairs),
                "command": " ".join(["python", "model/scripts/int8_calibration.py", *(argv or sys.argv[1:])]),
                "rows": rows}

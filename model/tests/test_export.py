@@ -140,6 +140,30 @@ def test_int8_percentile_calibration_narrows_activation_ranges(tmp_path: Path, t
     assert any(pc[k] < mm[k] * 0.99 for k in mm)
 
 
+def test_int8_keep_float_and_calibration_cache(tmp_path: Path, tiny_ckpt: Path, synth_data: Path) -> None:
+    """--keep-float leaves the named node a float Conv (and the manifest says so), a name that
+    is no Conv or MatMul is refused, and --calib-cache gives the same graphs from its ranges."""
+    out = tmp_path / "exp"
+    assert export_main(["--checkpoint", str(tiny_ckpt), "--data", str(synth_data), "--out", str(out),
+                        "--parity-samples", "1"]) == 0
+    first = next(n.name for n in onnx.load(str(out / "f32" / "trunk.onnx")).graph.node if n.op_type == "Conv")
+    base = ["--export", str(out), "--data", str(synth_data), "--calib-samples", "4", "--check-samples", "1",
+            "--formats", "qop", "--calib-cache", str(tmp_path / "cache")]
+    assert quantize_main([*base, "--keep-float", first]) == 0
+    g = onnx.load(str(out / "int8-qop" / "trunk.onnx")).graph
+    assert first in {n.name for n in g.node if n.op_type == "Conv"}
+    assert any(n.op_type == "QLinearConv" for n in g.node)
+    man = json.loads((out / "int8-qop" / "manifest.json").read_text())
+    assert man["quantization"]["float_nodes"] == [first]
+    assert (tmp_path / "cache" / "trunk.json").is_file()
+    kept = (out / "int8-qop" / "head.onnx").read_bytes()
+    assert quantize_main(base) == 0  # ranges from the cache this time
+    assert (out / "int8-qop" / "head.onnx").read_bytes() == kept
+    assert first not in {n.name for n in onnx.load(str(out / "int8-qop" / "trunk.onnx")).graph.node
+                         if n.op_type == "Conv"}
+    assert quantize_main([*base, "--keep-float", "/no/such/Conv"]) == 2
+
+
 def test_calibration_reader_chunks() -> None:
     """The reader onnxruntime collects chunk by chunk: its length, a range, and a chunk size
     that divides the input count (the strided collection refuses a remainder)."""
