@@ -25,7 +25,9 @@ why not the attention MatMuls and Gemm). Everything else (the Gather warp, Layer
 Softmax, the masks, the additive key-padding bias) stays float, so no -1e4 mask value ever
 reaches a quantized tensor (a -1e9 mask in a quantized op wrecked calibration in the
 prototype). Note from the facts: tract runs QDQ graphs in f32 (with extra passes) while
-QOperator reaches int8 kernels; measure both in the runtime.
+QOperator reaches int8 kernels; measure both in the runtime. By default three of the Convs
+stay float too (``sensitive_nodes``: the image's first Conv and the map branch's two;
+``--keep-float`` names others, ``--keep-float none`` quantizes every one).
 """
 
 from __future__ import annotations
@@ -171,6 +173,18 @@ def always_float(path: Path) -> list[str]:
     return activation_matmuls(path) + posterior_matmuls(path) + trunk_matmuls(path)
 
 
+def sensitive_nodes(folder: Path) -> list[str]:
+    """The nodes left float by default, chosen on towns-val by quantizing one node at a time
+    (model/doc/experiments.md, "int8 calibration on held-out towns"): the trunk's first Conv,
+    which reads the image (alone int8 it moved the pose 3.9 mm laterally on average), and the
+    map branch's Convs (5.7 and 3.4 mm; every other node 0.5 to 1.4 mm). Left float, they take
+    the mean |int8 - f32| from 8.1 to 3.1 mm laterally; they are 47.7 M of the edge frame's
+    777.8 M MACs (the first Conv 3.3 M per camera, the map branch 27.8 M; onnx shape inference)."""
+    trunk = [n for n in quantizable_nodes(folder / "trunk.onnx", always_float(folder / "trunk.onnx"))]
+    head = quantizable_nodes(folder / "head.onnx", always_float(folder / "head.onnx"))
+    return trunk[:1] + [n for n in head if "/map_net/" in n]
+
+
 def quantize_one(src: Path, dst: Path, reader: _Reader, fmt: QuantFormat, method: str = "minmax",
                  percentile: float = 99.999, keep_float: Sequence[str] = (), cache: Path | None = None) -> None:
     """``keep_float``: more node names to leave float (``--keep-float``); ``cache``: a file of
@@ -220,8 +234,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="percentile: the central share (%%) of the values the range keeps")
     ap.add_argument("--formats", nargs="+", choices=sorted(FORMATS), default=["qdq", "qop"])
     ap.add_argument("--check-samples", type=int, default=8, help="pairs for the int8-vs-f32 deviation check")
-    ap.add_argument("--keep-float", nargs="+", default=[], metavar="NODE",
-                    help="Conv or MatMul node names (of any graph) to leave float")
+    ap.add_argument("--keep-float", nargs="+", default=None, metavar="NODE",
+                    help="Conv or MatMul node names (of any graph) to leave float; 'none' quantizes every one "
+                         "(default: the trunk's first Conv and the map branch's Convs, sensitive_nodes)")
     ap.add_argument("--calib-cache", type=Path, default=None,
                     help="folder of calibration ranges kept between runs on the same export, data, method and "
                          "pairs (a study's: int8_calibration.py); nothing is checked but the method")
@@ -239,6 +254,10 @@ def main(argv: list[str] | None = None) -> int:
     except DatasetError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
+    if args.keep_float is None:
+        args.keep_float = sensitive_nodes(f32)
+    elif args.keep_float == ["none"]:
+        args.keep_float = []
     known = {n for g in ("trunk", "view", "head") for n in quantizable_nodes(f32 / f"{g}.onnx", [])}
     unknown = [n for n in args.keep_float if n not in known]
     if unknown:

@@ -1,12 +1,13 @@
 """Choose the int8 calibration on held-out towns, not on Tokyo (model/doc/experiments.md,
-"int8 calibration on towns-val").
+"int8 calibration on held-out towns").
 
     python model/scripts/int8_calibration.py --export runs/ship-edge --calib data/towns-train-s101 \
         --val data/towns-val --pairs 400 --out runs/int8-study \
         --variants minmax:256 percentile:256:99.999
 
 Each variant ``METHOD:PAIRS[:PERCENTILE]`` is a QOperator quantization of ``<export>/f32`` (the
-shipped format, ``bevloc_model.quantize``) written to ``<out>/<variant>/``; every one is then run
+shipped format, ``bevloc_model.quantize``) of every quantizable node (``--keep-float none``),
+written to ``<out>/<variant>/``; every one is then run
 through onnxruntime on the same evenly spread ``--pairs`` of ``--val`` beside f32. Printed per
 variant: the MAE per axis against the truth and the mean |int8 - f32| of the pose per axis
 (the quantization's own error, which 400 pairs measure far more tightly than the MAE).
@@ -108,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         rc = quantize_main(["--export", str(vdir), "--data", str(args.calib), "--calib-samples", str(v["pairs"]),
                             "--calib-method", v["method"], "--calib-percentile", str(v["percentile"]),
                             "--formats", "qop", "--calib-cache", str(args.out / v["name"] / "calib-cache"),
-                            *(["--keep-float", *keep_float] if keep_float else [])])
+                            "--keep-float", *(keep_float or ["none"])])
         if rc != 0:
             raise SystemExit(f"error: quantization {name} failed")
         return OnnxPair.open(vdir / "int8-qop"), time.time() - t0

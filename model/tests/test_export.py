@@ -141,8 +141,9 @@ def test_int8_percentile_calibration_narrows_activation_ranges(tmp_path: Path, t
 
 
 def test_int8_keep_float_and_calibration_cache(tmp_path: Path, tiny_ckpt: Path, synth_data: Path) -> None:
-    """--keep-float leaves the named node a float Conv (and the manifest says so), a name that
-    is no Conv or MatMul is refused, and --calib-cache gives the same graphs from its ranges."""
+    """--keep-float leaves the named node a float Conv (and the manifest says so), 'none'
+    quantizes every node, the default leaves sensitive_nodes float, a name that is no Conv or
+    MatMul is refused, and --calib-cache gives the same graphs from its ranges."""
     out = tmp_path / "exp"
     assert export_main(["--checkpoint", str(tiny_ckpt), "--data", str(synth_data), "--out", str(out),
                         "--parity-samples", "1"]) == 0
@@ -157,10 +158,15 @@ def test_int8_keep_float_and_calibration_cache(tmp_path: Path, tiny_ckpt: Path, 
     assert man["quantization"]["float_nodes"] == [first]
     assert (tmp_path / "cache" / "trunk.json").is_file()
     kept = (out / "int8-qop" / "head.onnx").read_bytes()
-    assert quantize_main(base) == 0  # ranges from the cache this time
+    assert quantize_main([*base, "--keep-float", "none"]) == 0  # ranges from the cache this time
     assert (out / "int8-qop" / "head.onnx").read_bytes() == kept
     assert first not in {n.name for n in onnx.load(str(out / "int8-qop" / "trunk.onnx")).graph.node
                          if n.op_type == "Conv"}
+    # Without the flag: the nodes chosen on towns-val, the image's first Conv among them.
+    assert quantize_main(base) == 0
+    man = json.loads((out / "int8-qop" / "manifest.json").read_text())
+    assert man["quantization"]["float_nodes"] == quantize.sensitive_nodes(out / "f32")
+    assert man["quantization"]["float_nodes"][0] == first
     assert quantize_main([*base, "--keep-float", "/no/such/Conv"]) == 2
 
 
