@@ -79,7 +79,7 @@ def lane_centre_prior(m: np.ndarray, vm: np.ndarray) -> np.ndarray:
                      float(np.clip(0.5 * (ang[il] + ang[ir]), -math.radians(2.0), math.radians(2.0)))])
 
 
-def _onnx_predict(pair: OnnxPair, view: PairView, spec: ViewSpec, progress: Callable[[int], None]) -> dict[str, np.ndarray]:
+def onnx_predict(pair: OnnxPair, view: PairView, spec: ViewSpec, progress: Callable[[int], None]) -> dict[str, np.ndarray]:
     preds, sigmas, targets, cues, mapped = [], [], [], [], []
     with_sigma = pair.has_sigma()
     for j in range(len(view)):
@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
             bar.close()
             return out
         bar = tqdm(total=len(view), desc=label, unit="pair", mininterval=10)
-        out = _onnx_predict(pair, view, spec, lambda j: bar.update(1))
+        out = onnx_predict(pair, view, spec, lambda j: bar.update(1))
         bar.close()
         return out
 

@@ -180,7 +180,7 @@ def sensitive_nodes(folder: Path) -> list[str]:
     map branch's Convs (5.7 and 3.4 mm; every other node 0.5 to 1.4 mm). Left float, they take
     the mean |int8 - f32| from 8.1 to 3.1 mm laterally; they are 47.7 M of the edge frame's
     777.8 M MACs (the first Conv 3.3 M per camera, the map branch 27.8 M; onnx shape inference)."""
-    trunk = [n for n in quantizable_nodes(folder / "trunk.onnx", always_float(folder / "trunk.onnx"))]
+    trunk = quantizable_nodes(folder / "trunk.onnx", always_float(folder / "trunk.onnx"))
     head = quantizable_nodes(folder / "head.onnx", always_float(folder / "head.onnx"))
     return trunk[:1] + [n for n in head if "/map_net/" in n]
 
@@ -263,6 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         print(f"error: --keep-float {unknown}: no Conv or MatMul of that name in {f32}", file=sys.stderr)
         return 2
+    if args.calib_cache is not None:
+        args.calib_cache.mkdir(parents=True, exist_ok=True)
     ref = OnnxPair.open(f32)
     calib = _samples(ds, args.calib_samples)
     check = [(i, k) for i, k in _samples(ds, args.check_samples)]
@@ -276,10 +278,7 @@ def main(argv: list[str] | None = None) -> int:
             readers = {"trunk": trunk_reader(ref, ds, calib), "view": view_reader(ref, ds, calib),
                        "head": head_reader(ref, ds, calib, spec)}
             for graph, reader in readers.items():
-                cache = None
-                if args.calib_cache is not None:
-                    args.calib_cache.mkdir(parents=True, exist_ok=True)
-                    cache = args.calib_cache / f"{graph}.json"
+                cache = None if args.calib_cache is None else args.calib_cache / f"{graph}.json"
                 quantize_one(f32 / f"{graph}.onnx", tmp / f"{graph}.onnx", reader, FORMATS[name], cache=cache, **how)
             q = OnnxPair(session(tmp / "trunk.onnx"), session(tmp / "view.onnx"), session(tmp / "head.onnx"),
                          ref.n_cams, ref.layout, man)

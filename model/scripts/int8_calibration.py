@@ -31,10 +31,12 @@ from typing import Any
 import numpy as np
 
 from bevloc_model.config import model_config_from_dict
+from bevloc_model.evaluate import onnx_predict
+from bevloc_model.inference import PairView
 from bevloc_model.data import BevlocDataset, all_pairs, dataset_for
 from bevloc_model.metrics import pose_errors, summarize
 from bevloc_model.onnx_runner import OnnxPair
-from bevloc_model.view_tables import ViewSpec, view_spec, view_tables
+from bevloc_model.view_tables import ViewSpec, view_spec
 
 GRAPHS = ("trunk", "view", "head")
 
@@ -54,14 +56,9 @@ def mixed(f32: OnnxPair, q: OnnxPair, int8_graphs: tuple[str, ...]) -> OnnxPair:
     return OnnxPair(sess["trunk"], sess["view"], sess["head"], f32.n_cams, f32.layout, f32.manifest)
 
 
-def deltas(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], spec: ViewSpec) -> np.ndarray:
-    out = []
-    for p in pairs:
-        it = {k: v.numpy() for k, v in ds[p].items()}
-        t = view_tables(spec, it["vehicle_from_camera"], it["intrinsics"])
-        out.append(pair.delta(pair.head_feeds(pair.features(it["images"]), t, it["map"], it["element_mask"],
-                                              it["vector_mask"])))
-    return np.stack(out).reshape(len(pairs), 3)
+def deltas(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], spec: ViewSpec) -> dict[str, np.ndarray]:
+    """evaluate's onnxruntime pass over the pairs: delta and target [N, 3] among its arrays."""
+    return onnx_predict(pair, PairView(ds, pairs), spec, lambda j: None)
 
 
 def row(name: str, d: np.ndarray, d_f32: np.ndarray, target: np.ndarray, seconds: float) -> dict[str, Any]:
@@ -95,9 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     spec = view_spec(cfg)
     ds = dataset_for(cfg, args.val)
     pairs = all_pairs(len(ds), ds.k, args.pairs)
-    target = np.stack([ds[p]["target"].numpy() for p in pairs])
     t0 = time.time()
-    d_f32 = deltas(f32, ds, pairs, spec)
+    ref = deltas(f32, ds, pairs, spec)
+    d_f32, target = ref["delta"], ref["target"]
     rows = [row("f32", d_f32, d_f32, target, time.time() - t0)]
     print(json.dumps(rows[-1]), flush=True)
     def quantized(v: dict[str, Any], name: str, keep_float: list[str]) -> tuple[OnnxPair, float]:
@@ -116,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def measure(name: str, pair: OnnxPair, t_quant: float, **extra: Any) -> None:
         t0 = time.time()
-        r = row(name, deltas(pair, ds, pairs, spec), d_f32, target, time.time() - t0)
+        r = row(name, deltas(pair, ds, pairs, spec)["delta"], d_f32, target, time.time() - t0)
         r.update({"quantize_seconds": round(t_quant, 1), **extra})
         rows.append(r)
         print(json.dumps(rows[-1]), flush=True)
