@@ -42,7 +42,7 @@ from .inference import PairView, loader, predict
 from .manifest import command_line, write_json
 from .metrics import pose_errors, report, summarize
 from .onnx_runner import OnnxPair
-from .view_tables import ViewSpec, view_spec, view_tables
+from .view_tables import ViewSpec, view_spec
 
 # map attribute layout (model/README.md): x/y normalised by 30 m / 15 m; class code index/4.
 X_HALF, Y_HALF = 30.0, 15.0
@@ -84,8 +84,7 @@ def onnx_predict(pair: OnnxPair, view: PairView, spec: ViewSpec, progress: Calla
     with_sigma = pair.has_sigma()
     for j in range(len(view)):
         it = {k: v.numpy() for k, v in view[j].items()}
-        t = view_tables(spec, it["vehicle_from_camera"], it["intrinsics"])
-        feeds = pair.head_feeds(pair.features(it["images"]), t, it["map"], it["element_mask"], it["vector_mask"])
+        feeds, _ = pair.item_feeds(it, spec)
         if with_sigma:
             d, sg = pair.head.run(["delta", "sigma"], feeds)
             preds.append(d[0])

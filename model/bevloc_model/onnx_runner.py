@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
+from .view_tables import ViewSpec, view_tables
+
 TRUNK_INPUT = "image"
 TRUNK_OUTPUT = "features"
 VIEW_OUTPUT = "topviews"
@@ -113,6 +115,13 @@ class OnnxPair:
         """The head graph's inputs: the BEV grid fused from ``feats`` and the map tensors."""
         return {HEAD_BEV_INPUT: self.bev(feats, tables), "map": m[None], "element_mask": em[None],
                 "vector_mask": vm[None]}
+
+    def item_feeds(self, item: dict[str, np.ndarray], spec: ViewSpec) -> tuple[dict[str, np.ndarray], Any]:
+        """One dataset item (numpy arrays) -> the head graph's inputs and the rig's view tables
+        (the tables are part of the golden sample, so callers that write one keep them)."""
+        t = view_tables(spec, item["vehicle_from_camera"], item["intrinsics"])
+        return self.head_feeds(self.features(item["images"]), t, item["map"], item["element_mask"],
+                               item["vector_mask"]), t
 
     def delta(self, feeds: dict[str, np.ndarray]) -> np.ndarray:
         return self.head.run([HEAD_OUTPUT], feeds)[0][0]

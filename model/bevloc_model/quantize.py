@@ -49,7 +49,7 @@ from .config import model_config_from_dict
 from .data import BevlocDataset, DatasetError, all_pairs, dataset_for
 from .manifest import build_manifest, publish, write_golden, write_json
 from .onnx_runner import OnnxPair, session
-from .view_tables import ViewSpec, view_spec, view_tables
+from .view_tables import ViewSpec, view_spec
 
 # No Gemm: QOperator writes a quantized Gemm as QGemm (com.microsoft), which tract cannot
 # read; the only Gemms left unfused are the pose head's two small Linears (about 33k MACs).
@@ -141,9 +141,7 @@ def view_reader(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]])
 
 def head_reader(pair: OnnxPair, ds: BevlocDataset, pairs: list[tuple[int, int]], spec: ViewSpec) -> _Reader:
     def feeds(p: tuple[int, int]) -> dict[str, np.ndarray]:
-        it = {k: v.numpy() for k, v in ds[p].items()}
-        t = view_tables(spec, it["vehicle_from_camera"], it["intrinsics"])
-        return pair.head_feeds(pair.features(it["images"]), t, it["map"], it["element_mask"], it["vector_mask"])
+        return pair.item_feeds({k: v.numpy() for k, v in ds[p].items()}, spec)[0]
     return _Reader(list(pairs), feeds)
 
 
@@ -285,10 +283,9 @@ def main(argv: list[str] | None = None) -> int:
             diffs, golden_rows = [], []
             for p in check:
                 it = {k: v.numpy() for k, v in ds[p].items()}
-                t = view_tables(spec, it["vehicle_from_camera"], it["intrinsics"])
-                d_ref = ref.delta(ref.head_feeds(ref.features(it["images"]), t, it["map"], it["element_mask"],
-                                                 it["vector_mask"]))
-                d_q = q.delta(q.head_feeds(q.features(it["images"]), t, it["map"], it["element_mask"], it["vector_mask"]))
+                feeds_ref, t = ref.item_feeds(it, spec)
+                d_ref = ref.delta(feeds_ref)
+                d_q = q.delta(q.item_feeds(it, spec)[0])
                 diffs.append(np.abs(d_ref - d_q))
                 golden_rows.append((it, t, d_q))
             dd = np.stack(diffs)
