@@ -156,9 +156,11 @@ def main() -> int:
     ap.add_argument("--memory", action="append", default=[], metavar="KEY=VALUE",
                     help='a key of the run profile\'s [memory] table, e.g. --memory \'heap = "system"\' '
                          "--memory 'kept_pack_mib = 64' (board/README, profile keys); repeatable")
+    ap.add_argument("--bevloc", type=Path, default=None,
+                    help="the bevloc binary to soak (default target/PROFILE/bevloc): an A/B against another build")
     args = ap.parse_args()
     target = ROOT / "target" / args.profile
-    bevloc, host = target / "bevloc", target / "bevloc-host"
+    bevloc, host = args.bevloc or target / "bevloc", target / "bevloc-host"
     for b in (bevloc, host):
         if not b.exists():
             raise SystemExit(f"{b} is missing: cargo build --{args.profile} -p bevloc-board -p bevloc-tools")
@@ -192,6 +194,7 @@ def main() -> int:
     total = [r["bevloc"]["latency"]["total_ms"] for r in records[args.warmup:] if "latency" in r["bevloc"]]
     p50, p99 = quantile(total, 0.5), quantile(total, 0.99)
     summary = {
+        "bevloc": str(bevloc),
         "sets": args.sets,
         "records": len(records),
         "wall_s": round(wall_s, 1),
@@ -205,7 +208,8 @@ def main() -> int:
         },
         "step_ms": {"p50": p50, "p99": p99, "p99_over_p50": round(p99 / p50, 3)},
         "cpu": cpu_name(),
-        "command": f"python3 benches/soak.py --sets {args.sets}" + "".join(f" --memory '{kv}'" for kv in args.memory),
+        "command": f"python3 benches/soak.py --sets {args.sets}" + "".join(f" --memory '{kv}'" for kv in args.memory)
+        + (f" --bevloc {args.bevloc}" if args.bevloc else ""),
         "date": time.strftime("%Y-%m-%d"),
         "failures": failures,
     }

@@ -37,4 +37,8 @@ pub struct ProfileArgs {
     /// Rows listed per graph (the rest are summed on one line).
     #[arg(long, default_value_t = 12)]
     pub top: usize,
+    /// Run the whole decoder in tract, its correlation included, instead of the correlation
+    /// in Rust (the A/B of bevloc_infer::correlation; bundles without the pattern always do).
+    #[arg(long)]
+    pub tract_decoder: bool,
 }

@@ -17,7 +17,10 @@ pub fn run(args: &ProfileArgs) -> anyhow::Result<()> {
         .model
         .clone()
         .unwrap_or_else(|| tree_path(DEFAULT_MODEL));
-    let bundle = open_bundle(&dir)?;
+    let mut bundle = open_bundle(&dir)?;
+    if args.tract_decoder {
+        bundle.head.native = None;
+    }
     let golden = Golden::open(&bundle)?;
     let by = if args.nodes {
         ProfileBy::Node
@@ -27,10 +30,15 @@ pub fn run(args: &ProfileArgs) -> anyhow::Result<()> {
     let profiles = profile_bundle(&bundle, &golden, by, 3, args.runs)
         .with_context(|| format!("profiling {}", dir.display()))?;
     println!(
-        "# {} ({}), one thread, mean of {} runs\n",
+        "# {} ({}), one thread, mean of {} runs, correlation in {}\n",
         dir.display(),
         bundle.manifest.variant,
-        args.runs
+        args.runs,
+        if bundle.head.native.is_some() {
+            "Rust"
+        } else {
+            "tract"
+        }
     );
     for p in &profiles {
         print_table(p, args.top);

@@ -320,7 +320,10 @@ def unfold_index(cfg: ModelConfig) -> torch.Tensor:
 # The exported correlation unfolds the map features into every shift ([B, phases, D * N, S]:
 # 20.7 MB for two phases) and MatMul packs that operand again: done in this many chunks of
 # BEV cells, each chunk's unfold is freed before the next (tract drops a value after its last
-# use), so the step's peak memory holds one chunk, not the whole unfold.
+# use), so the step's peak memory holds one chunk, not the whole unfold. The runtime reads
+# this pattern (Gather indices included) and computes the same scores in Rust without the
+# unfold (runtime/infer/src/correlation_graph.rs): keep its form, or the bundle falls back to
+# tract's decoder, 44 MB of kept packs and twice the time.
 SCORE_CHUNKS = 8
 
 

@@ -15,6 +15,7 @@ use sha2::{Digest, Sha256};
 use tract_onnx::prelude::*;
 use tract_onnx::tract_hir::infer::Factoid;
 
+use crate::correlation::CorrelationSpec;
 use crate::error::BundleError;
 use crate::manifest::{FORMAT, GraphFile, HeadSplit, Manifest, TensorSpec, VERSION, ViewKind};
 
@@ -60,6 +61,25 @@ pub struct HeadPlans {
     pub decoder: Plan,
     /// Where each decoder input comes from, in the decoder's input order.
     pub decoder_feed: Vec<DecoderFeed>,
+    /// The decoder with its correlation computed in Rust, when the head holds the matching
+    /// head's chunked correlation ([`crate::correlation_graph`]); the engine runs it instead of
+    /// `decoder`. `None` for other heads: tract's decoder then.
+    pub native: Option<NativeDecoder>,
+}
+
+/// The decoder cut after the correlation: the correlation in Rust, the rest (softmax, readout,
+/// sigma) in tract.
+#[derive(Debug, Clone)]
+pub struct NativeDecoder {
+    pub correlation: CorrelationSpec,
+    /// The BEV branch output of each chunk, in the sum's order.
+    pub chunks: Vec<usize>,
+    /// The map branch output that holds the map features.
+    pub map: usize,
+    /// The scores, then `readout_feed` -> the head's outputs.
+    pub readout: Plan,
+    /// Where each readout input after the scores comes from.
+    pub readout_feed: Vec<DecoderFeed>,
 }
 
 /// The source of one decoder input.
@@ -111,6 +131,11 @@ impl Bundle {
         let (trunk, _) = load_graph(&trunk_path, &files.trunk, "files.trunk")?;
         let (view, view_inputs) = load_typed(&view_path, &files.view, "files.view")?;
         let (head, head_inputs) = load_typed(&head_path, &files.head, "files.head")?;
+        // The ONNX graph once more, for the node patterns the typed graph no longer names
+        // (the correlation's Gathers and Adds).
+        let head_proto = tract_onnx::onnx()
+            .proto_model_for_path(&head_path)
+            .map_err(tract_err(&head_path, "parse"))?;
         let view_wanted: Vec<String> = (0..manifest.n_cams).map(feature_input).collect();
         let view_order = feed_order(&view_path, "files.view.inputs", &view_inputs, &view_wanted)?;
         let channels = files.view.outputs[0].shape[2];
@@ -133,6 +158,8 @@ impl Bundle {
         let head_outputs: Vec<&str> = files.head.outputs.iter().map(|t| t.name.as_str()).collect();
         let head = split_head(
             &head,
+            &head_proto,
+            (manifest.bev_grid.rows, manifest.bev_grid.cols),
             &manifest.head_split,
             &head_outputs,
             &head_path,
@@ -582,6 +609,8 @@ fn optimize(typed: TypedModel, path: &Path) -> Result<Plan, BundleError> {
 /// is neither a branch output nor a head input, is an error naming `head_split`.
 fn split_head(
     head: &TypedModel,
+    head_proto: &tract_onnx::pb::ModelProto,
+    (rows, cols): (usize, usize),
     split: &HeadSplit,
     outputs: &[&str],
     path: &Path,
@@ -629,12 +658,103 @@ fn split_head(
     let map = cut("map_outputs", &HEAD_MAP_INPUTS, &map_out)?;
     let bev = cut("bev_outputs", &[HEAD_BEV_INPUT], &bev_out)?;
     let decoder = cut("decoder_inputs", &dec_in, outputs)?;
+    let native = native_decoder(
+        head,
+        head_proto,
+        (rows, cols),
+        &dec_in,
+        &decoder_feed,
+        outputs,
+        path,
+    )?;
     Ok(HeadPlans {
         map: optimize(map, path)?,
         bev: optimize(bev, path)?,
         decoder: optimize(decoder, path)?,
         decoder_feed,
+        native,
     })
+}
+
+/// The decoder with the correlation in Rust, if the head has the matching head's chunked
+/// correlation; `None` (logged) if not. The chunks must be BEV-branch outputs and the map
+/// features a map-branch output; the readout reads the scores and the decoder's other inputs.
+fn native_decoder(
+    head: &TypedModel,
+    head_proto: &tract_onnx::pb::ModelProto,
+    (rows, cols): (usize, usize),
+    dec_in: &[&str],
+    decoder_feed: &[DecoderFeed],
+    outputs: &[&str],
+    path: &Path,
+) -> Result<Option<NativeDecoder>, BundleError> {
+    let bev_inputs: Vec<(&str, usize)> = dec_in
+        .iter()
+        .zip(decoder_feed)
+        .filter_map(|(name, feed)| match feed {
+            DecoderFeed::Bev(k) => Some((*name, *k)),
+            _ => None,
+        })
+        .collect();
+    let map_inputs: Vec<(&str, usize)> = dec_in
+        .iter()
+        .zip(decoder_feed)
+        .filter_map(|(name, feed)| match feed {
+            DecoderFeed::Map(k) => Some((*name, *k)),
+            _ => None,
+        })
+        .collect();
+    let bev_names: Vec<&str> = bev_inputs.iter().map(|b| b.0).collect();
+    let map_names: Vec<&str> = map_inputs.iter().map(|m| m.0).collect();
+    let found = match crate::correlation_graph::find(
+        head_proto, head, &bev_names, &map_names, rows, cols,
+    ) {
+        Ok(found) => found,
+        Err(why) => {
+            log::info!(
+                "{}: decoder runs in tract (no chunked correlation: {why})",
+                path.display()
+            );
+            return Ok(None);
+        }
+    };
+    // The readout's inputs: the scores, then every decoder input the correlation does not read.
+    let mut readout_in = vec![found.scores.as_str()];
+    let mut readout_feed = Vec::new();
+    for (name, feed) in dec_in.iter().zip(decoder_feed) {
+        if *name != found.map && !found.chunks.iter().any(|c| c == name) {
+            readout_in.push(name);
+            readout_feed.push(*feed);
+        }
+    }
+    let readout =
+        crate::split::cut(head, &readout_in, outputs).map_err(|e| BundleError::Tract {
+            path: path.to_path_buf(),
+            stage: "cut the readout after the correlation of",
+            reason: format!("{e:#}"),
+        })?;
+    let by_name =
+        |name: &str, list: &[(&str, usize)]| list.iter().find(|(n, _)| *n == name).map(|(_, k)| *k);
+    let chunks = found
+        .chunks
+        .iter()
+        .map(|c| by_name(c, &bev_inputs).expect("found among the BEV inputs"))
+        .collect();
+    let map = by_name(&found.map, &map_inputs).expect("found among the map inputs");
+    log::info!(
+        "{}: correlation in Rust ({} chunks, {} hypotheses, {:.1} M multiply-adds), readout in tract",
+        path.display(),
+        found.spec.chunk_cells.len(),
+        found.spec.scores_len(),
+        found.spec.macs() as f64 / 1e6
+    );
+    Ok(Some(NativeDecoder {
+        correlation: found.spec,
+        chunks,
+        map,
+        readout: optimize(readout, path)?,
+        readout_feed,
+    }))
 }
 
 /// Loads an ONNX graph, checks its declared interface against the manifest entry, fixes the

@@ -12,8 +12,9 @@ use tract_onnx::prelude::*;
 
 use crate::bundle::{
     Bundle, DecoderFeed, HEAD_BEV_INPUT, HEAD_MAP_INPUTS, HEAD_OUTPUT, HEAD_SIGMA_OUTPUT, MAX_CAMS,
-    Plan,
+    NativeDecoder, Plan,
 };
+use crate::correlation::Correlation;
 use crate::error::{BundleError, InferError};
 use crate::fusion::ViewFusion;
 use crate::worker::Worker;
@@ -141,14 +142,91 @@ pub struct MapInputs<'a> {
 pub struct HeadRunner {
     front: Front,
     map: MapBranch,
-    decoder: State,
-    decoder_feed: Vec<DecoderFeed>,
+    decoder: Decoder,
     n_cams: usize,
     stages: HeadStages,
     /// Whether the decoder has the sigma output (its second).
     has_sigma: bool,
     /// The last successful run's sigma; `None` without a sigma output or after a failed run.
     sigma: Option<[f32; 3]>,
+}
+
+/// The head's last stage, on both branches' outputs.
+enum Decoder {
+    /// tract's decoder graph, fed in `feed`'s order.
+    Graph {
+        state: State,
+        feed: Vec<DecoderFeed>,
+    },
+    /// The correlation in Rust, then tract's readout ([`NativeDecoder`]).
+    Native(Box<NativeRun>),
+}
+
+struct NativeRun {
+    correlation: Correlation,
+    /// The BEV branch output of each chunk, the map branch output of the map features.
+    chunks: Vec<usize>,
+    map: usize,
+    /// `[1, P, K, S]`, the readout's first input, refilled in place each frame.
+    scores: Arc<Tensor>,
+    readout: State,
+    readout_feed: Vec<DecoderFeed>,
+}
+
+impl NativeRun {
+    fn new(native: &NativeDecoder, path: &std::path::Path) -> Result<NativeRun, BundleError> {
+        let sp = &native.correlation;
+        let scores = Tensor::zero::<f32>(&[1, sp.phases, sp.yaws, sp.shifts]).map_err(|e| {
+            BundleError::Tract {
+                path: path.to_path_buf(),
+                stage: "allocate the correlation scores of",
+                reason: format!("{e:#}"),
+            }
+        })?;
+        Ok(NativeRun {
+            correlation: Correlation::new(sp.clone()),
+            chunks: native.chunks.clone(),
+            map: native.map,
+            scores: Arc::new(scores),
+            readout: spawn(&native.readout, path)?,
+            readout_feed: native.readout_feed.clone(),
+        })
+    }
+
+    /// The correlation of the branches' outputs into `scores`.
+    fn correlate(
+        &mut self,
+        bev_out: &TVec<TValue>,
+        map_out: &TVec<TValue>,
+    ) -> Result<(), InferError> {
+        let corr_err = |reason: String| InferError::Run {
+            graph: "decoder",
+            reason: format!("correlation: {reason}"),
+        };
+        for (c, &k) in self.chunks.iter().enumerate() {
+            let chunk = f32_slice(bev_out.get(k), "bev", k)?;
+            self.correlation.set_chunk(c, chunk).map_err(corr_err)?;
+        }
+        self.correlation
+            .set_map(f32_slice(map_out.get(self.map), "map", self.map)?)
+            .map_err(corr_err)?;
+        let scores = refill::<f32>(&mut self.scores, "decoder", "scores")?;
+        self.correlation.scores(scores).map_err(corr_err)
+    }
+}
+
+/// Output `k` of a branch as contiguous f32 values.
+fn f32_slice<'t>(
+    t: Option<&'t TValue>,
+    graph: &'static str,
+    k: usize,
+) -> Result<&'t [f32], InferError> {
+    t.and_then(|t| t.to_plain_array_view::<f32>().ok())
+        .and_then(|v| v.to_slice())
+        .ok_or_else(|| InferError::Run {
+            graph,
+            reason: format!("output {k} for the decoder is missing or not contiguous f32"),
+        })
 }
 
 /// The cameras' view graphs, the view fusion and the BEV branch: features in, the BEV
@@ -236,6 +314,8 @@ pub struct HeadStages {
     /// there is one, overlapped with the view graph, the fusion and the BEV branch.
     pub map_ms: f64,
     pub decoder_ms: f64,
+    /// Of `decoder_ms`, the correlation in Rust (0 when tract runs the whole decoder).
+    pub correlation_ms: f64,
     /// The whole head, view graph to pose offset.
     pub head_ms: f64,
 }
@@ -337,11 +417,23 @@ impl HeadRunner {
                 zeros(HEAD_MAP_INPUTS[2])?,
             ],
         };
+        let head_path = bundle.dir.join(&files.head.file);
+        let decoder = match &bundle.head.native {
+            Some(native) => Decoder::Native(Box::new(NativeRun::new(native, &head_path).map_err(
+                |e| InferError::Run {
+                    graph: "head",
+                    reason: e.to_string(),
+                },
+            )?)),
+            None => Decoder::Graph {
+                state: session(&bundle.head.decoder, &files.head.file)?,
+                feed: bundle.head.decoder_feed.clone(),
+            },
+        };
         Ok(HeadRunner {
             front,
             map,
-            decoder: session(&bundle.head.decoder, &files.head.file)?,
-            decoder_feed: bundle.head.decoder_feed.clone(),
+            decoder,
             n_cams: bundle.manifest.n_cams,
             stages: HeadStages::default(),
             has_sigma: bundle.head_has_sigma(),
@@ -481,22 +573,37 @@ impl HeadRunner {
             graph,
             reason: format!("no output {k} for the decoder"),
         };
-        let mut feed: TVec<TValue> = TVec::new();
-        for &src in &self.decoder_feed {
-            feed.push(match src {
+        let inputs = &self.map.inputs;
+        let source = |src: DecoderFeed| -> Result<TValue, InferError> {
+            Ok(match src {
                 DecoderFeed::Bev(k) => bev_out.get(k).cloned().ok_or_else(|| missing("bev", k))?,
                 DecoderFeed::Map(k) => map_out.get(k).cloned().ok_or_else(|| missing("map", k))?,
-                DecoderFeed::Input(k) => TValue::from_const(
-                    self.map
-                        .inputs
-                        .get(k)
-                        .ok_or_else(|| missing("head", k))?
-                        .clone(),
-                ),
-            });
-        }
-        drop((bev_out, map_out));
-        let out = exec("decoder", &mut self.decoder, feed).map_err(tract_run_err("decoder"))?;
+                DecoderFeed::Input(k) => {
+                    TValue::from_const(inputs.get(k).ok_or_else(|| missing("head", k))?.clone())
+                }
+            })
+        };
+        let mut correlation_ms = 0.0;
+        let out = match &mut self.decoder {
+            Decoder::Graph { state, feed: order } => {
+                let feed = order
+                    .iter()
+                    .map(|&src| source(src))
+                    .collect::<Result<TVec<_>, _>>()?;
+                drop((bev_out, map_out));
+                exec("decoder", state, feed).map_err(tract_run_err("decoder"))?
+            }
+            Decoder::Native(run) => {
+                run.correlate(&bev_out, &map_out)?;
+                correlation_ms = ms_since(t_decoder);
+                let mut feed: TVec<TValue> = tvec![TValue::from_const(run.scores.clone())];
+                for &src in &run.readout_feed {
+                    feed.push(source(src)?);
+                }
+                drop((bev_out, map_out));
+                exec("decoder", &mut run.readout, feed).map_err(tract_run_err("decoder"))?
+            }
+        };
         // Copied out into fixed arrays, so the sigma costs no heap allocation per frame.
         let delta = decoder_output3(&out, 0, HEAD_OUTPUT)?;
         let sigma = if self.has_sigma {
@@ -511,6 +618,7 @@ impl HeadRunner {
             bev_ms,
             map_ms,
             decoder_ms: ms_since(t_decoder),
+            correlation_ms,
             head_ms: ms_since(t_head),
         };
         if !delta.iter().all(|v| v.is_finite()) {

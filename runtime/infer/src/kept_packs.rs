@@ -2,10 +2,11 @@
 //!
 //! tract 0.23.10 keeps each pack node's last packed operand between a session's turns so the
 //! next turn refills it in place (`TRACT_KEPT_PACK_BYTES`, 64 MiB per session by default).
-//! For the shipped head that is 44 MB of the decoder's correlation chunks held for good
-//! (board/README, "Memory against step time"); what keeping them saved was the page faults
-//! of allocating them again, which the ECU binary's heap policy (`bevloc-board`'s `heap`)
-//! avoids without holding every chunk at once.
+//! For the shipped head that was 44 MB of the decoder's correlation chunks held for good, until
+//! the correlation moved to Rust ([`crate::correlation`]); what keeping packs saves is the page
+//! faults of allocating them again, which the ECU binary's heap policy (`bevloc-board`'s
+//! `heap`) avoids without holding every pack at once (board/README, "Memory against step
+//! time").
 
 use tract_onnx::tract_core::knobs;
 

@@ -12,6 +12,8 @@
 //! buffers allocated once, the second core's share on a [`Worker`].
 
 pub mod bundle;
+pub mod correlation;
+mod correlation_graph;
 pub mod engine;
 pub mod error;
 pub mod fusion;
@@ -23,8 +25,10 @@ mod split;
 pub mod worker;
 
 pub use bundle::{
-    Bundle, DecoderFeed, HeadPlans, MANIFEST_FILE, MAX_CAMS, feature_input, parse_manifest,
+    Bundle, DecoderFeed, HeadPlans, MANIFEST_FILE, MAX_CAMS, NativeDecoder, feature_input,
+    parse_manifest,
 };
+pub use correlation::{Correlation, CorrelationSpec};
 pub use engine::{HeadRunner, HeadStages, HeadTables, MapInputs, TrunkRunner};
 pub use error::{BundleError, InferError};
 pub use fusion::ViewFusion;

@@ -97,7 +97,8 @@ impl OpClock {
 }
 
 /// Profiles the trunk (camera 0 of the golden sample), the view graph, the view fusion (Rust,
-/// one line), and the head's map branch, BEV branch and decoder, over `runs` runs each after
+/// one line), and the head's map branch, BEV branch and decoder (with its correlation in Rust
+/// as one line where the bundle has it), over `runs` runs each after
 /// `warmup` unprofiled runs. Everything runs on the calling thread, one graph after another
 /// (the per-node clock is not shared between threads), so the head's figures add up to its
 /// one-core time, not to its latency with the map branch on the second core.
@@ -146,7 +147,7 @@ pub fn profile_bundle(
     }
     const GRAPHS: [&str; 4] = ["view", "map", "bev", "decoder"];
     let mut clocks = GRAPHS.map(|_| OpClock::new(by));
-    let mut ms = [0.0f64; 5];
+    let mut ms = [0.0f64; 6];
     for _ in 0..runs {
         head.run_with(&features, &mut |graph, s, i| {
             let k = GRAPHS.iter().position(|g| *g == graph).unwrap_or(0);
@@ -159,6 +160,7 @@ pub fn profile_bundle(
             st.bev_ms,
             st.decoder_ms,
             st.fusion_ms,
+            st.correlation_ms,
         ]) {
             *acc += v;
         }
@@ -167,7 +169,13 @@ pub fn profile_bundle(
     fusion
         .by_op
         .insert("ViewFusion (Rust)".into(), (ms[4], runs));
-    let [view, map, bev, decoder] = clocks;
+    let [view, map, bev, mut decoder] = clocks;
+    if ms[5] > 0.0 {
+        // The decoder's correlation runs in Rust before tract's readout: not a tract node.
+        decoder
+            .by_op
+            .insert("Correlation (Rust)".into(), (ms[5], runs));
+    }
     Ok(vec![
         trunk_profile,
         view.finish("view", runs, ms[0]),

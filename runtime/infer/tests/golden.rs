@@ -57,8 +57,12 @@ fn dequantize_scales(graph_file: &Path) -> Vec<f32> {
 /// Runs one bundle on its golden sample; returns (max feature diff, max BEV diff, max delta
 /// diff, delta).
 fn replay(variant: &str, threads: usize) -> (f32, f32, f32, [f32; 3]) {
-    let dir = bundle_dir(variant);
-    let bundle = Bundle::open(&dir).unwrap();
+    replay_bundle(&Bundle::open(&bundle_dir(variant)).unwrap(), threads).0
+}
+
+/// [`replay`] on an opened bundle; also returns the head's sigma.
+fn replay_bundle(bundle: &Bundle, threads: usize) -> ((f32, f32, f32, [f32; 3]), Option<[f32; 3]>) {
+    let bundle = bundle.clone();
     let golden = Golden::open(&bundle).unwrap();
     let n = bundle.manifest.n_cams;
     let mut trunk = TrunkRunner::new(&bundle).unwrap();
@@ -95,10 +99,13 @@ fn replay(variant: &str, threads: usize) -> (f32, f32, f32, [f32; 3]) {
     let delta = head.run(&feats, worker.as_ref()).unwrap();
     let bev_diff = max_abs_diff(head.bev().unwrap(), &golden.bev);
     (
-        feat_diff,
-        bev_diff,
-        max_abs_diff(&delta, &golden.delta),
-        delta,
+        (
+            feat_diff,
+            bev_diff,
+            max_abs_diff(&delta, &golden.delta),
+            delta,
+        ),
+        head.sigma(),
     )
 }
 
@@ -146,4 +153,31 @@ fn the_head_gives_the_same_bits_on_one_and_two_threads() {
     let (_, _, _, one) = replay("f32", 1);
     let (_, _, _, two) = replay("f32", 2);
     assert_eq!(one.map(f32::to_bits), two.map(f32::to_bits));
+}
+
+/// The shipped heads' correlation runs in Rust (bevloc_infer::correlation), and gives the
+/// pose and sigma of tract's own decoder graph on the golden sample: the same products summed
+/// in another order, so equal to f32 rounding (1e-6 m on an offset of metres).
+#[test]
+fn the_rust_correlation_gives_the_decoder_graphs_pose() {
+    for variant in ["f32", "int8-qop"] {
+        let native = Bundle::open(&bundle_dir(variant)).unwrap();
+        assert!(
+            native.head.native.is_some(),
+            "{variant}: the correlation was not found"
+        );
+        let mut graph = native.clone();
+        graph.head.native = None;
+        let ((_, _, _, d_native), s_native) = replay_bundle(&native, 2);
+        let ((_, _, _, d_graph), s_graph) = replay_bundle(&graph, 2);
+        let (s_native, s_graph) = (s_native.unwrap(), s_graph.unwrap());
+        assert!(
+            max_abs_diff(&d_native, &d_graph) <= 1e-5,
+            "{variant}: {d_native:?} against {d_graph:?}"
+        );
+        assert!(
+            max_abs_diff(&s_native, &s_graph) <= 1e-5,
+            "{variant}: {s_native:?} against {s_graph:?}"
+        );
+    }
 }
