@@ -158,26 +158,33 @@ fn the_head_gives_the_same_bits_on_one_and_two_threads() {
 /// The shipped heads' correlation runs in Rust (bevloc_infer::correlation), and gives the
 /// pose and sigma of tract's own decoder graph on the golden sample: the same products summed
 /// in another order, so equal to f32 rounding (1e-6 m on an offset of metres).
+fn rust_correlation_matches_the_decoder_graph(variant: &str) {
+    let native = Bundle::open(&bundle_dir(variant)).unwrap();
+    assert!(
+        native.head.native.is_some(),
+        "{variant}: the correlation was not found"
+    );
+    let mut graph = native.clone();
+    graph.head.native = None;
+    let ((_, _, _, d_native), s_native) = replay_bundle(&native, 2);
+    let ((_, _, _, d_graph), s_graph) = replay_bundle(&graph, 2);
+    let (s_native, s_graph) = (s_native.unwrap(), s_graph.unwrap());
+    let (dd, ds) = (
+        max_abs_diff(&d_native, &d_graph),
+        max_abs_diff(&s_native, &s_graph),
+    );
+    eprintln!("{variant}: |delta diff| {dd:e}, |sigma diff| {ds:e}");
+    assert!(dd <= 1e-5, "{variant}: {d_native:?} against {d_graph:?}");
+    assert!(ds <= 1e-5, "{variant}: {s_native:?} against {s_graph:?}");
+}
+
 #[test]
-fn the_rust_correlation_gives_the_decoder_graphs_pose() {
-    for variant in ["f32", "int8-qop"] {
-        let native = Bundle::open(&bundle_dir(variant)).unwrap();
-        assert!(
-            native.head.native.is_some(),
-            "{variant}: the correlation was not found"
-        );
-        let mut graph = native.clone();
-        graph.head.native = None;
-        let ((_, _, _, d_native), s_native) = replay_bundle(&native, 2);
-        let ((_, _, _, d_graph), s_graph) = replay_bundle(&graph, 2);
-        let (s_native, s_graph) = (s_native.unwrap(), s_graph.unwrap());
-        assert!(
-            max_abs_diff(&d_native, &d_graph) <= 1e-5,
-            "{variant}: {d_native:?} against {d_graph:?}"
-        );
-        assert!(
-            max_abs_diff(&s_native, &s_graph) <= 1e-5,
-            "{variant}: {s_native:?} against {s_graph:?}"
-        );
-    }
+fn the_rust_correlation_gives_the_f32_decoder_graphs_pose() {
+    rust_correlation_matches_the_decoder_graph("f32");
+}
+
+/// "int8" in the name: the aarch64 check under qemu skips the int8 bundle's tests (its slow path).
+#[test]
+fn the_rust_correlation_gives_the_int8_decoder_graphs_pose() {
+    rust_correlation_matches_the_decoder_graph("int8-qop");
 }
