@@ -688,22 +688,22 @@ fn native_decoder(
     outputs: &[&str],
     path: &Path,
 ) -> Result<Option<NativeDecoder>, BundleError> {
-    let bev_inputs: Vec<(&str, usize)> = dec_in
-        .iter()
-        .zip(decoder_feed)
-        .filter_map(|(name, feed)| match feed {
-            DecoderFeed::Bev(k) => Some((*name, *k)),
-            _ => None,
-        })
-        .collect();
-    let map_inputs: Vec<(&str, usize)> = dec_in
-        .iter()
-        .zip(decoder_feed)
-        .filter_map(|(name, feed)| match feed {
-            DecoderFeed::Map(k) => Some((*name, *k)),
-            _ => None,
-        })
-        .collect();
+    // The decoder inputs that one branch gives, with the branch output's index.
+    let from = |branch: fn(DecoderFeed) -> Option<usize>| -> Vec<(&str, usize)> {
+        dec_in
+            .iter()
+            .zip(decoder_feed)
+            .filter_map(|(name, feed)| branch(*feed).map(|k| (*name, k)))
+            .collect()
+    };
+    let bev_inputs = from(|f| match f {
+        DecoderFeed::Bev(k) => Some(k),
+        _ => None,
+    });
+    let map_inputs = from(|f| match f {
+        DecoderFeed::Map(k) => Some(k),
+        _ => None,
+    });
     let bev_names: Vec<&str> = bev_inputs.iter().map(|b| b.0).collect();
     let map_names: Vec<&str> = map_inputs.iter().map(|m| m.0).collect();
     let found = match crate::correlation_graph::find(
