@@ -129,13 +129,10 @@ impl Bundle {
         check_file(&view_path, &files.view, "files.view")?;
         check_file(&head_path, &files.head, "files.head")?;
         let (trunk, _) = load_graph(&trunk_path, &files.trunk, "files.trunk")?;
-        let (view, view_inputs) = load_typed(&view_path, &files.view, "files.view")?;
-        let (head, head_inputs) = load_typed(&head_path, &files.head, "files.head")?;
-        // The ONNX graph once more, for the node patterns the typed graph no longer names
-        // (the correlation's Gathers and Adds).
-        let head_proto = tract_onnx::onnx()
-            .proto_model_for_path(&head_path)
-            .map_err(tract_err(&head_path, "parse"))?;
+        let (view, view_inputs, _) = load_typed(&view_path, &files.view, "files.view")?;
+        // The head's ONNX graph is kept beside its typed form, for the node patterns the typed
+        // graph no longer names (the correlation's Gathers and Adds).
+        let (head, head_inputs, head_proto) = load_typed(&head_path, &files.head, "files.head")?;
         let view_wanted: Vec<String> = (0..manifest.n_cams).map(feature_input).collect();
         let view_order = feed_order(&view_path, "files.view.inputs", &view_inputs, &view_wanted)?;
         let channels = files.view.outputs[0].shape[2];
@@ -591,7 +588,7 @@ fn load_graph(
     entry: &GraphFile,
     field: &str,
 ) -> Result<(Plan, Vec<String>), BundleError> {
-    let (typed, inputs) = load_typed(path, entry, field)?;
+    let (typed, inputs, _) = load_typed(path, entry, field)?;
     Ok((optimize(typed, path)?, inputs))
 }
 
@@ -758,16 +755,22 @@ fn native_decoder(
 }
 
 /// Loads an ONNX graph, checks its declared interface against the manifest entry, fixes the
-/// input shapes to the manifest's and types it. Returns the typed graph and its input names
-/// in graph order.
+/// input shapes to the manifest's and types it. Returns the typed graph, its input names in
+/// graph order and the decoded ONNX graph.
 fn load_typed(
     path: &Path,
     entry: &GraphFile,
     field: &str,
-) -> Result<(TypedModel, Vec<String>), BundleError> {
+) -> Result<(TypedModel, Vec<String>, tract_onnx::pb::ModelProto), BundleError> {
     let tract_err = |stage: &'static str| tract_err(path, stage);
-    let mut model = tract_onnx::onnx()
-        .model_for_path(path)
+    // Decoded once, then translated: the same as tract's `model_for_path` for a graph without
+    // external data (a bundle's graphs are single files, hashed by the manifest).
+    let onnx = tract_onnx::onnx();
+    let proto = onnx
+        .proto_model_for_path(path)
+        .map_err(tract_err("parse"))?;
+    let mut model = onnx
+        .model_for_proto_model(&proto)
         .map_err(tract_err("parse"))?;
     let input_names: Vec<String> = model
         .input_outlets()
@@ -854,7 +857,7 @@ fn load_typed(
             ));
         }
     }
-    Ok((typed, input_names))
+    Ok((typed, input_names, proto))
 }
 
 #[cfg(test)]
